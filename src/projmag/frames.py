@@ -1,0 +1,84 @@
+"""Coordinate frames, Eq. (20)-(23).
+
+n frame: east-north-up. b frame: fixed to the shell, x right, **y along the longitudinal
+spin axis**, z up. The transformation from n to b is three passive rotations:
+yaw phi about z (clockwise from north, hence the paper's "rotate by -phi"), then pitch
+theta about the new x, then roll gamma about the new y::
+
+    C_n^b = R_y(gamma) @ R_x(theta) @ R_z(-phi)              Eq. (23)
+
+The print's Eq. (20) has the sign of sin(phi) that belongs to R_z(+phi); its product
+with (21) and (22) is not the matrix printed in (23). See ``projmag.printed.eq20``.
+"""
+
+import numpy as np
+
+
+def _check_angle(name, value):
+    arr = np.asarray(value, dtype=float)
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name}: angles must be finite numbers (radians), got {value!r}")
+    return arr
+
+
+def rot_x(angle):
+    """Passive rotation about x by ``angle`` (rad), Eq. (21); shape (..., 3, 3)."""
+    a = _check_angle("angle", angle)
+    c, s = np.cos(a), np.sin(a)
+    one, zero = np.ones_like(a), np.zeros_like(a)
+    return np.stack(
+        [np.stack([one, zero, zero], -1), np.stack([zero, c, s], -1), np.stack([zero, -s, c], -1)],
+        -2,
+    )
+
+
+def rot_y(angle):
+    """Passive rotation about y by ``angle`` (rad), Eq. (22); shape (..., 3, 3)."""
+    a = _check_angle("angle", angle)
+    c, s = np.cos(a), np.sin(a)
+    one, zero = np.ones_like(a), np.zeros_like(a)
+    return np.stack(
+        [np.stack([c, zero, -s], -1), np.stack([zero, one, zero], -1), np.stack([s, zero, c], -1)],
+        -2,
+    )
+
+
+def rot_z(angle):
+    """Passive rotation about z by ``angle`` (rad); Eq. (20) needs ``rot_z(-yaw)``."""
+    a = _check_angle("angle", angle)
+    c, s = np.cos(a), np.sin(a)
+    one, zero = np.ones_like(a), np.zeros_like(a)
+    return np.stack(
+        [np.stack([c, s, zero], -1), np.stack([-s, c, zero], -1), np.stack([zero, zero, one], -1)],
+        -2,
+    )
+
+
+def dcm_nav_to_body(yaw, pitch, roll):
+    """C_n^b of Eq. (23) for yaw, pitch, roll in radians, broadcast; shape (..., 3, 3).
+
+    Departs from the print in Eq. (20) only: R_z(-yaw) is [[cos, -sin, 0], [sin, cos, 0],
+    [0, 0, 1]], which is what the printed product (23) actually uses.
+    """
+    yaw, pitch, roll = np.broadcast_arrays(
+        _check_angle("yaw", yaw), _check_angle("pitch", pitch), _check_angle("roll", roll)
+    )
+    return rot_y(roll) @ rot_x(pitch) @ rot_z(-yaw)
+
+
+def nav_to_body(m_nav, yaw, pitch, roll):
+    """Eq. (25): body-frame components m_b = C_n^b m_n, vectorised; shape (..., 3)."""
+    m_nav = np.asarray(m_nav, dtype=float)
+    if m_nav.shape[-1:] != (3,):
+        raise ValueError(f"m_nav: expected shape (..., 3), got {m_nav.shape}")
+    dcm = dcm_nav_to_body(yaw, pitch, roll)
+    return np.einsum("...ij,...j->...i", dcm, m_nav)
+
+
+def printed_eq20(yaw):
+    """Eq. (20) exactly as printed: [[cos, sin, 0], [-sin, cos, 0], [0, 0, 1]].
+
+    Kept only to demonstrate the erratum: this is R_z(+yaw), and
+    R_y(roll) R_x(pitch) printed_eq20(yaw) is not the matrix printed in Eq. (23).
+    """
+    return rot_z(yaw)

@@ -1,0 +1,84 @@
+"""Forward sensor error model, Eq. (1)-(3), and its exact inverse.
+
+    raw = C(T) (A m_b + G) + H(T)                       Eq. (1), (2)
+
+m_b is the true field in the body frame (nT), A the "projectile coefficient" matrix
+(gains, non-orthogonality and the sensor-to-body misalignment), G the fixed bias (hard
+iron plus electronics offset), C(T) = diag(c_k(T)) the temperature scale and H(T) the
+temperature bias, Eq. (3). By definition c_k(T0) = 1 (the print's Eq. (8) omits the "= 1").
+Both temperature laws are polynomials in (T - T0), so the reference temperature is explicit.
+"""
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+REFERENCE_TEMPERATURE_C = 20.0
+
+
+def _poly(coeffs, dt):
+    """Evaluate sum_j coeffs[k, j] dt**j per axis k; dt (...,) -> (..., 3)."""
+    powers = dt[..., None] ** np.arange(coeffs.shape[1])
+    return np.einsum("...j,kj->...k", powers, coeffs)
+
+
+@dataclass(frozen=True)
+class SensorErrors:
+    """Parameters of Eq. (1)-(3).
+
+    scale_coeffs[k, j]: c_k(T) = 1 + sum_{j>=1} scale_coeffs[k, j-1] (T - T0)**j
+    bias_coeffs[k, j]:  H_k(T) = sum_{j>=0} bias_coeffs[k, j] (T - T0)**j   (nT)
+    """
+
+    A: np.ndarray
+    G: np.ndarray
+    scale_coeffs: np.ndarray = field(default_factory=lambda: np.zeros((3, 2)))
+    bias_coeffs: np.ndarray = field(default_factory=lambda: np.zeros((3, 3)))
+    T0: float = REFERENCE_TEMPERATURE_C
+
+    def __post_init__(self):
+        for name, shape in (("A", (3, 3)), ("G", (3,))):
+            value = np.asarray(getattr(self, name), dtype=float)
+            if value.shape != shape or not np.all(np.isfinite(value)):
+                raise ValueError(f"SensorErrors.{name}: expected finite array {shape}, got {value!r}")
+            object.__setattr__(self, name, value)
+        for name in ("scale_coeffs", "bias_coeffs"):
+            value = np.atleast_2d(np.asarray(getattr(self, name), dtype=float))
+            if value.ndim != 2 or value.shape[0] != 3 or not np.all(np.isfinite(value)):
+                raise ValueError(f"SensorErrors.{name}: expected finite array (3, K), got {value!r}")
+            object.__setattr__(self, name, value)
+        if abs(np.linalg.det(self.A)) < 1e-12:
+            raise ValueError("SensorErrors.A must be invertible")
+
+    def scale(self, temperature_C):
+        """c_k(T), Eq. (3); shape (..., 3). Equals 1 at T0."""
+        dt = np.asarray(temperature_C, dtype=float) - self.T0
+        return 1.0 + dt[..., None] * _poly(self.scale_coeffs, dt)
+
+    def bias(self, temperature_C):
+        """H_k(T), Eq. (3), nT; shape (..., 3)."""
+        dt = np.asarray(temperature_C, dtype=float) - self.T0
+        return _poly(self.bias_coeffs, dt)
+
+
+def _check_field(name, value):
+    arr = np.asarray(value, dtype=float)
+    if arr.shape[-1:] != (3,):
+        raise ValueError(f"{name}: expected shape (..., 3) in nT, got {arr.shape}")
+    return arr
+
+
+def apply_errors(m_body, temperature_C, errors: SensorErrors):
+    """Eq. (1)-(2): the raw reading for true body field m_body (..., 3) at temperature T."""
+    m_body = _check_field("m_body", m_body)
+    t = np.asarray(temperature_C, dtype=float)
+    inner = m_body @ errors.A.T + errors.G
+    return errors.scale(t) * inner + errors.bias(t)
+
+
+def remove_errors(raw, temperature_C, errors: SensorErrors):
+    """Exact inverse of :func:`apply_errors`: m_b = A^-1 ((raw - H(T)) / C(T) - G)."""
+    raw = _check_field("raw", raw)
+    t = np.asarray(temperature_C, dtype=float)
+    inner = (raw - errors.bias(t)) / errors.scale(t) - errors.G
+    return inner @ np.linalg.inv(errors.A).T
