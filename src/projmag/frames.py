@@ -82,3 +82,19 @@ def printed_eq20(yaw):
     R_y(roll) R_x(pitch) printed_eq20(yaw) is not the matrix printed in Eq. (23).
     """
     return rot_z(yaw)
+
+
+def euler_from_dcm(dcm):
+    """Inverse of :func:`dcm_nav_to_body`: (yaw, pitch, roll) in radians from C_n^b.
+
+    Read off Eq. (23): row 2 is [cos(pitch) sin(yaw), cos(pitch) cos(yaw), sin(pitch)],
+    C[0, 2] = -sin(roll) cos(pitch), C[2, 2] = cos(roll) cos(pitch). Yaw in [0, 2 pi),
+    pitch in [-pi/2, pi/2], roll in [0, 2 pi).
+    """
+    dcm = np.asarray(dcm, dtype=float)
+    if dcm.shape[-2:] != (3, 3):
+        raise ValueError(f"dcm: expected shape (..., 3, 3), got {dcm.shape}")
+    pitch = np.arcsin(np.clip(dcm[..., 1, 2], -1.0, 1.0))
+    yaw = np.mod(np.arctan2(dcm[..., 1, 0], dcm[..., 1, 1]), 2 * np.pi)
+    roll = np.mod(np.arctan2(-dcm[..., 0, 2], dcm[..., 2, 2]), 2 * np.pi)
+    return yaw, pitch, roll

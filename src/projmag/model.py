@@ -22,11 +22,21 @@ def _poly(coeffs, dt):
     return np.einsum("...j,kj->...k", powers, coeffs)
 
 
-@dataclass(frozen=True)
+def _finite(name, value, shape=None):
+    arr = np.asarray(value, dtype=float)
+    if shape is not None and arr.shape != shape:
+        raise ValueError(f"{name}: expected shape {shape}, got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name}: expected finite numbers, found NaN or inf")
+    return arr
+
+
+@dataclass(frozen=True, eq=False)
 class SensorErrors:
     """Parameters of Eq. (1)-(3).
 
     scale_coeffs[k, j]: c_k(T) = 1 + sum_{j>=1} scale_coeffs[k, j-1] (T - T0)**j
+    (the constant 1 is implied: c_k(T0) = 1 by definition)
     bias_coeffs[k, j]:  H_k(T) = sum_{j>=0} bias_coeffs[k, j] (T - T0)**j   (nT)
     """
 
@@ -37,41 +47,52 @@ class SensorErrors:
     T0: float = REFERENCE_TEMPERATURE_C
 
     def __post_init__(self):
-        for name, shape in (("A", (3, 3)), ("G", (3,))):
-            value = np.asarray(getattr(self, name), dtype=float)
-            if value.shape != shape or not np.all(np.isfinite(value)):
-                raise ValueError(f"SensorErrors.{name}: expected finite array {shape}, got {value!r}")
-            object.__setattr__(self, name, value)
+        object.__setattr__(self, "A", _finite("SensorErrors.A", self.A, (3, 3)))
+        object.__setattr__(self, "G", _finite("SensorErrors.G", self.G, (3,)))
         for name in ("scale_coeffs", "bias_coeffs"):
-            value = np.atleast_2d(np.asarray(getattr(self, name), dtype=float))
-            if value.ndim != 2 or value.shape[0] != 3 or not np.all(np.isfinite(value)):
-                raise ValueError(f"SensorErrors.{name}: expected finite array (3, K), got {value!r}")
+            value = np.atleast_2d(_finite(f"SensorErrors.{name}", getattr(self, name)))
+            if value.ndim != 2 or value.shape[0] != 3:
+                raise ValueError(f"SensorErrors.{name}: expected shape (3, K), got {value.shape}")
             object.__setattr__(self, name, value)
-        if abs(np.linalg.det(self.A)) < 1e-12:
-            raise ValueError("SensorErrors.A must be invertible")
+        if np.linalg.cond(self.A) > 1e8:
+            raise ValueError("SensorErrors.A must be invertible (condition number above 1e8)")
+        for name in ("A", "G", "scale_coeffs", "bias_coeffs"):
+            getattr(self, name).setflags(write=False)
 
     def scale(self, temperature_C):
         """c_k(T), Eq. (3); shape (..., 3). Equals 1 at T0."""
-        dt = np.asarray(temperature_C, dtype=float) - self.T0
+        dt = _finite("temperature_C", temperature_C) - self.T0
         return 1.0 + dt[..., None] * _poly(self.scale_coeffs, dt)
 
     def bias(self, temperature_C):
         """H_k(T), Eq. (3), nT; shape (..., 3)."""
-        dt = np.asarray(temperature_C, dtype=float) - self.T0
+        dt = _finite("temperature_C", temperature_C) - self.T0
         return _poly(self.bias_coeffs, dt)
 
 
 def _check_field(name, value):
-    arr = np.asarray(value, dtype=float)
+    arr = _finite(name, value)
     if arr.shape[-1:] != (3,):
         raise ValueError(f"{name}: expected shape (..., 3) in nT, got {arr.shape}")
     return arr
 
 
+def _check_broadcast(field_name, field_arr, temperature_C):
+    t = _finite("temperature_C", temperature_C)
+    try:
+        np.broadcast_shapes(t.shape, field_arr.shape[:-1])
+    except ValueError:
+        raise ValueError(
+            f"temperature_C: shape {t.shape} does not broadcast against {field_name}[..., 0] "
+            f"of shape {field_arr.shape[:-1]}"
+        ) from None
+    return t
+
+
 def apply_errors(m_body, temperature_C, errors: SensorErrors):
     """Eq. (1)-(2): the raw reading for true body field m_body (..., 3) at temperature T."""
     m_body = _check_field("m_body", m_body)
-    t = np.asarray(temperature_C, dtype=float)
+    t = _check_broadcast("m_body", m_body, temperature_C)
     inner = m_body @ errors.A.T + errors.G
     return errors.scale(t) * inner + errors.bias(t)
 
@@ -79,6 +100,6 @@ def apply_errors(m_body, temperature_C, errors: SensorErrors):
 def remove_errors(raw, temperature_C, errors: SensorErrors):
     """Exact inverse of :func:`apply_errors`: m_b = A^-1 ((raw - H(T)) / C(T) - G)."""
     raw = _check_field("raw", raw)
-    t = np.asarray(temperature_C, dtype=float)
+    t = _check_broadcast("raw", raw, temperature_C)
     inner = (raw - errors.bias(t)) / errors.scale(t) - errors.G
     return inner @ np.linalg.inv(errors.A).T

@@ -1,0 +1,93 @@
+"""The error measures of Table 3, defined (the print does not say how it normalised them).
+
+The paper defines field error as "output minus the IGRF value" and attitude error as
+"solved value minus the gyro output", and reports percentages without a normaliser.
+This package uses, and the book states beside every percentage:
+
+* **field error, axis k**: e_k = m_k - m_ref,k, with m_ref = C_n^b(reference attitude) m_n
+  the reference field in the body frame (Eq. 25). Reported as the RMS of e_k in nT and as
+  a percentage of the reference total field F: 100 * rms(e_k) / F.
+* **pitch and roll error**: the solved angle minus the reference (turntable) angle, wrapped
+  to (-180, 180] deg. Reported as the RMS in degrees and as a percentage of 90 deg, one
+  normaliser for both angles: 100 * rms / 90 deg (90 deg is the largest pitch magnitude,
+  a quarter turn of roll). Pitch on a level turntable is near 0, so a percentage of the
+  true angle would be meaningless. The book shows Table 3 under other normalisers too.
+
+RMS over all samples of the record, valid or not (the solver always returns its best
+estimate; the number of samples flagged invalid is reported beside).
+"""
+
+import numpy as np
+import pandas as pd
+
+ANGLE_NORMALISER_DEG = 90.0
+QUANTITIES = ("x_field", "y_field", "z_field", "pitch", "roll")
+LABELS = {
+    "x_field": "X-axis field error", "y_field": "Y-axis field error",
+    "z_field": "Z-axis field error", "pitch": "pitch error", "roll": "roll error",
+}
+
+
+def rms(values, axis=0):
+    """Root mean square along ``axis``."""
+    values = np.asarray(values, dtype=float)
+    return np.sqrt(np.mean(values**2, axis=axis))
+
+
+def wrap_angle(angle):
+    """Wrap radians to (-pi, pi]."""
+    return np.pi - np.mod(np.pi - np.asarray(angle, dtype=float), 2 * np.pi)
+
+
+def field_errors(m_body, m_ref_body, total_nT):
+    """Per-axis RMS field error: (nT (3,), % of the total field (3,))."""
+    m_body, m_ref_body = np.asarray(m_body, float), np.asarray(m_ref_body, float)
+    if m_body.shape != m_ref_body.shape or m_body.shape[-1:] != (3,):
+        raise ValueError(
+            f"m_body and m_ref_body: expected equal shapes (N, 3), got {m_body.shape}"
+            f" and {m_ref_body.shape}"
+        )
+    if not total_nT > 0:
+        raise ValueError(f"total_nT: expected a positive field magnitude, got {total_nT!r}")
+    err_nT = rms((m_body - m_ref_body).reshape(-1, 3))
+    return err_nT, 100.0 * err_nT / total_nT
+
+
+def angle_error(estimated, reference):
+    """RMS of the wrapped angle error: (degrees, % of 90 deg). Inputs in radians."""
+    err = np.rad2deg(rms(wrap_angle(np.asarray(estimated) - np.asarray(reference)).ravel()))
+    return float(err), float(100.0 * err / ANGLE_NORMALISER_DEG)
+
+
+def table3(m_body, m_ref_body, total_nT, pitch, roll, pitch_ref, roll_ref, valid=None):
+    """One column pair of Table 3 as a DataFrame indexed by quantity: value, unit, percent."""
+    f_nT, f_pct = field_errors(m_body, m_ref_body, total_nT)
+    p_deg, p_pct = angle_error(pitch, pitch_ref)
+    r_deg, r_pct = angle_error(roll, roll_ref)
+    df = pd.DataFrame(
+        {
+            "error": [*f_nT, p_deg, r_deg],
+            "unit": ["nT"] * 3 + ["deg"] * 2,
+            "percent": [*f_pct, p_pct, r_pct],
+        },
+        index=pd.Index(QUANTITIES, name="quantity"),
+    )
+    df.attrs["n_samples"] = int(np.size(pitch))
+    df.attrs["n_invalid"] = 0 if valid is None else int(np.size(valid) - np.count_nonzero(valid))
+    return df
+
+
+def abstract_claims(before_pct, after_pct):
+    """The abstract's derived claims recomputed from a Table 3: differences of percentages.
+
+    "field error reduced by nearly 20 %" (mean over the three axes of before - after),
+    "attitude error reduced by 14.21 %" (pitch before - after), "roll improved by 30.72 %"
+    (roll before - after).
+    """
+    b, a = pd.Series(before_pct), pd.Series(after_pct)
+    fields_ = ["x_field", "y_field", "z_field"]
+    return {
+        "field_reduction_pct": float((b[fields_] - a[fields_]).mean()),
+        "pitch_reduction_pct": float(b["pitch"] - a["pitch"]),
+        "roll_reduction_pct": float(b["roll"] - a["roll"]),
+    }

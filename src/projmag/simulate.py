@@ -1,0 +1,400 @@
+"""The simulated experiment: the paper's thermal-chamber and turntable protocol, with ground truth.
+
+The paper's recordings were never published, so the book reproduces its method on
+simulated data whose true parameters are known. Everything is driven by one
+:class:`SimulationConfig` and a seed; nothing here is tuned to the paper's *results*.
+The default sensor errors are chosen (by :func:`match_uncalibrated_errors`, shown in the
+book) so that the *uncalibrated* errors resemble the paper's starting point, the
+"before" column of Table 3; the "after" side is whatever the calibration achieves.
+
+Records (all readings are raw sensor outputs in nT, Eq. (1)-(3) plus noise and quantisation):
+
+* :func:`thermal_chamber` (for Sec. 1.2): at each chamber temperature the shell is held
+  at the positions that Eq. (4)-(9) need: ``x_000 … x_270`` level at four headings 90 deg
+  apart (x bias, Eq. 5), ``y_max``/``y_min`` with the spin axis along +/- the field, and
+  ``z_max``/``z_min`` with the z axis along +/- the field (y, z bias, Eq. 7). The chamber is
+  assumed non-magnetic: the field inside is the site's reference field.
+* :func:`turntable` (Sec. 1.3, 2, 3): the shell level on a non-magnetic turntable, 8
+  headings 45 deg apart, a full roll revolution (or more) at each, temperature rising as
+  the potted electronics warm up; the turntable angles are the reference attitude and its
+  heading is the "gyro" yaw.
+* :func:`flight` (later chapters): a spinning shell along a ballistic-like pitch-over with
+  slowly drifting yaw, spin of tens to hundreds of revolutions per second, temperature rising.
+"""
+
+from dataclasses import asdict, dataclass, field, fields, replace
+
+import numpy as np
+import pandas as pd
+
+from projmag import frames, model
+from projmag.geomag import ReferenceField, field_from_elements, reference_field
+
+#: The paper's site (Table 2, with its latitude/longitude labels un-swapped).
+PAPER_SITE = {"lat_deg": 32.07635, "lon_deg": 119.07271, "alt_m": 10.8}
+#: Table 2 as printed: total field, inclination, declination.
+PAPER_TABLE2 = {"total_nT": 49511.0, "inclination_deg": 48.1607, "declination_deg": -5.4138}
+#: Table 3 "before calibration" column, %: the starting point the default errors imitate.
+PAPER_TABLE3_BEFORE = {"x_field": 28.23, "y_field": 20.54, "z_field": 21.33,
+                       "pitch": 16.32, "roll": 31.75}
+#: Table 3 "after calibration" column, %: reported beside ours, never used to set anything.
+PAPER_TABLE3_AFTER = {"x_field": 2.57, "y_field": 2.06, "z_field": 1.89,
+                      "pitch": 2.11, "roll": 1.03}
+REFERENCE_FIELDS = ("igrf", "paper-table2")
+
+
+@dataclass(frozen=True)
+class SensorErrorParams:
+    """Sensor and installation errors, in datasheet terms (Honeywell HMC105x/HMC102x).
+
+    A = diag(gains) @ N(non-orthogonality) @ R(misalignment), Eq. (2); G = offset_nT.
+    Temperature laws of Eq. (3) in powers of (T - T0).
+    """
+
+    gains: tuple = (1.0, 1.0, 1.0)
+    #: (xy, xz, yz) deviation from 90 deg between sensor axes, degrees
+    nonorthogonality_deg: tuple = (0.0, 0.0, 0.0)
+    #: sensor-to-body rotation vector (about body x, y, z), degrees; not observable by a sphere fit
+    misalignment_deg: tuple = (0.0, 0.0, 0.0)
+    #: fixed bias G (hard iron plus bridge offset), nT
+    offset_nT: tuple = (0.0, 0.0, 0.0)
+    #: first and second order temperature coefficient of the scale, 1/degC and 1/degC^2
+    scale_tc_per_C: tuple = (-2.7e-3, -2.7e-3, -2.7e-3)
+    scale_tc2_per_C2: tuple = (0.0, 0.0, 0.0)
+    #: temperature bias H(T): value at T0, first and second order drift, nT, nT/degC, nT/degC^2
+    bias_T0_nT: tuple = (0.0, 0.0, 0.0)
+    bias_tc_nT_per_C: tuple = (0.0, 0.0, 0.0)
+    bias_tc2_nT_per_C2: tuple = (0.0, 0.0, 0.0)
+    #: white noise density and measurement bandwidth: rms noise = density * sqrt(bandwidth)
+    noise_density_nT_per_rtHz: float = 1.0
+    bandwidth_Hz: float = 50.0
+    #: ADC step, nT (0 disables)
+    quantisation_nT: float = 0.0
+
+    @property
+    def noise_rms_nT(self):
+        return self.noise_density_nT_per_rtHz * np.sqrt(self.bandwidth_Hz)
+
+    def matrix(self):
+        """The projectile coefficient matrix A of Eq. (2)."""
+        from scipy.spatial.transform import Rotation
+
+        axy, axz, ayz = np.deg2rad(self.nonorthogonality_deg)
+        # Rows: the sensor axes' directions in an orthogonal sensor frame; x is the reference,
+        # y tilted towards x by axy, z tilted towards x by axz and towards y by ayz.
+        nonorth = np.array(
+            [[1.0, 0.0, 0.0],
+             [np.sin(axy), np.cos(axy), 0.0],
+             [np.sin(axz), np.sin(ayz), np.sqrt(1.0 - np.sin(axz) ** 2 - np.sin(ayz) ** 2)]]
+        )
+        # Passive: body-frame vector -> sensor-frame components.
+        rot = Rotation.from_rotvec(np.deg2rad(self.misalignment_deg)).as_matrix().T
+        return np.diag(self.gains) @ nonorth @ rot
+
+    def sensor_errors(self, T0=model.REFERENCE_TEMPERATURE_C):
+        """The Eq. (1)-(3) parameters as a :class:`projmag.model.SensorErrors`."""
+        return model.SensorErrors(
+            A=self.matrix(),
+            G=np.asarray(self.offset_nT, dtype=float),
+            scale_coeffs=np.column_stack([self.scale_tc_per_C, self.scale_tc2_per_C2]),
+            bias_coeffs=np.column_stack(
+                [self.bias_T0_nT, self.bias_tc_nT_per_C, self.bias_tc2_nT_per_C2]
+            ),
+            T0=T0,
+        )
+
+
+#: Default errors: datasheet-sized, with gains and offsets chosen by
+#: :func:`match_uncalibrated_errors` so the uncalibrated Table 3 errors resemble the paper's
+#: "before" column (see the book, chapter 06, and data/README.md).
+DEFAULT_ERRORS = SensorErrorParams(
+    gains=(0.8, 0.918, 0.848),
+    nonorthogonality_deg=(2.33, -2.99, -0.27),
+    misalignment_deg=(0.1, -0.93, -1.47),
+    offset_nT=(15500.0, -9500.0, 10000.0),
+    scale_tc_per_C=(-2.7e-3, -2.5e-3, -2.9e-3),
+    scale_tc2_per_C2=(4e-6, -3e-6, 5e-6),
+    bias_T0_nT=(250.0, -180.0, 320.0),
+    bias_tc_nT_per_C=(25.0, -18.0, 30.0),
+    bias_tc2_nT_per_C2=(0.15, 0.10, -0.12),
+    noise_density_nT_per_rtHz=1.0,
+    bandwidth_Hz=50.0,
+    quantisation_nT=6.1,
+)
+#: The values :func:`match_uncalibrated_errors` started from when it chose DEFAULT_ERRORS.
+MATCH_START = dict(gains=(1.0, 1.0, 1.0), nonorthogonality_deg=(1.2, -0.8, 2.1),
+                   misalignment_deg=(0.6, 1.5, -0.9), offset_nT=(11000.0, -8000.0, 7000.0))
+
+
+@dataclass(frozen=True)
+class SimulationConfig:
+    """Everything that defines a simulated experiment; with the seed it fixes every sample."""
+
+    lat_deg: float = PAPER_SITE["lat_deg"]
+    lon_deg: float = PAPER_SITE["lon_deg"]
+    alt_m: float = PAPER_SITE["alt_m"]
+    #: experiment date (decimal year); the paper was received 2021-07-26, the date is not given
+    date: float = 2021.5
+    #: "igrf": IGRF-13 at the site and date; "paper-table2": the printed Table 2 triple
+    reference: str = "igrf"
+    T0_C: float = model.REFERENCE_TEMPERATURE_C
+    errors: SensorErrorParams = field(default_factory=lambda: DEFAULT_ERRORS)
+    # thermal chamber
+    chamber_temperatures_C: tuple = (-40.0, -30.0, -20.0, -10.0, 0.0, 10.0, 20.0, 30.0, 40.0,
+                                     50.0, 60.0)
+    chamber_repeats: int = 10
+    # turntable
+    headings_deg: tuple = (0.0, 45.0, 90.0, 135.0, 180.0, 225.0, 270.0, 315.0)
+    revolutions_per_heading: float = 1.0
+    samples_per_revolution: int = 360
+    turntable_temperature_start_C: float = 18.0
+    turntable_temperature_end_C: float = 42.0
+    turntable_warmup_s: float = 150.0
+    turntable_sample_rate_Hz: float = 50.0
+    #: standard deviation of the shell's tilt on the turntable (levelling error), degrees
+    turntable_tilt_deg: float = 0.2
+    # flight-like record
+    flight_duration_s: float = 2.0
+    flight_sample_rate_Hz: float = 5000.0
+    flight_spin_start_Hz: float = 250.0
+    flight_spin_end_Hz: float = 200.0
+    flight_elevation_start_deg: float = 45.0
+    flight_elevation_end_deg: float = 38.0
+    flight_azimuth_deg: float = 60.0
+    flight_yaw_drift_deg: float = 1.5
+    flight_temperature_start_C: float = 25.0
+    flight_temperature_end_C: float = 55.0
+
+    def __post_init__(self):
+        if self.reference not in REFERENCE_FIELDS:
+            raise ValueError(
+                f"reference: expected one of {REFERENCE_FIELDS}, got {self.reference!r}"
+            )
+        if self.T0_C not in self.chamber_temperatures_C:
+            raise ValueError("chamber_temperatures_C must include the reference temperature T0_C")
+        if self.chamber_repeats < 1 or self.samples_per_revolution < 8:
+            raise ValueError("chamber_repeats must be >= 1 and samples_per_revolution >= 8")
+
+    def reference_field(self) -> ReferenceField:
+        """The field the simulated sensor sees (and the calibration uses as reference)."""
+        if self.reference == "paper-table2":
+            return field_from_elements(**PAPER_TABLE2)
+        return reference_field(self.lat_deg, self.lon_deg, self.alt_m, self.date)
+
+    def to_dict(self):
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, d):
+        d = dict(d)
+        d["errors"] = SensorErrorParams(**{k: _tuple(v) for k, v in d["errors"].items()})
+        names = {f.name for f in fields(cls)}
+        unknown = set(d) - names
+        if unknown:
+            raise ValueError(f"SimulationConfig: unknown keys {sorted(unknown)}")
+        return cls(**{k: _tuple(v) for k, v in d.items()})
+
+
+def _tuple(v):
+    return tuple(v) if isinstance(v, list) else v
+
+
+def _measure(m_body, temperature_C, errors: SensorErrorParams, T0, rng):
+    """True body field -> raw reading: Eq. (1)-(3), white noise, quantisation."""
+    raw = model.apply_errors(m_body, temperature_C, errors.sensor_errors(T0))
+    raw = raw + rng.normal(0.0, errors.noise_rms_nT, size=raw.shape)
+    if errors.quantisation_nT > 0:
+        raw = np.round(raw / errors.quantisation_nT) * errors.quantisation_nT
+    return raw
+
+
+def _attitude_with_axis_along(axis, direction):
+    """(yaw, pitch, roll) putting body ``axis`` (1 = y, 2 = z) along the unit ``direction``."""
+    d = direction / np.linalg.norm(direction)
+    horizontal = np.array([d[0], d[1], 0.0])
+    ref = np.array([0.0, 0.0, 1.0]) if axis == 1 else horizontal / np.linalg.norm(horizontal)
+    other = ref - ref @ d * d
+    other /= np.linalg.norm(other)
+    if axis == 1:  # y along d, z towards up
+        y, z = d, other
+        x = np.cross(y, z)
+    else:  # z along d, y towards the horizontal direction of d
+        z, y = d, other
+        x = np.cross(y, z)
+    return frames.euler_from_dcm(np.array([x, y, z]))
+
+
+def chamber_positions(m_nav):
+    """The fixture attitudes of the thermal-chamber protocol: {position: (yaw, pitch, roll)}."""
+    f = np.asarray(m_nav, dtype=float)
+    positions = {f"x_{h:03d}": (np.deg2rad(h), 0.0, 0.0) for h in (0, 90, 180, 270)}
+    positions["y_max"] = _attitude_with_axis_along(1, f)
+    positions["y_min"] = _attitude_with_axis_along(1, -f)
+    positions["z_max"] = _attitude_with_axis_along(2, f)
+    positions["z_min"] = _attitude_with_axis_along(2, -f)
+    return positions
+
+
+def _record(columns, yaw, pitch, roll, temperature, raw):
+    df = pd.DataFrame(columns)
+    df["temperature_C"] = temperature
+    df["yaw_deg"] = np.rad2deg(yaw)
+    df["pitch_deg"] = np.rad2deg(pitch)
+    df["roll_deg"] = np.rad2deg(roll)
+    df[["mx_nT", "my_nT", "mz_nT"]] = raw
+    return df
+
+
+def thermal_chamber(config: SimulationConfig, rng) -> pd.DataFrame:
+    """The chamber record: every position at every temperature, ``chamber_repeats`` times."""
+    m_nav = config.reference_field().enu
+    pos = chamber_positions(m_nav)
+    names = np.array(list(pos))
+    angles = np.array(list(pos.values()))
+    temps = np.asarray(config.chamber_temperatures_C, dtype=float)
+    t_idx, p_idx, _ = np.meshgrid(
+        np.arange(temps.size), np.arange(names.size), np.arange(config.chamber_repeats),
+        indexing="ij",
+    )
+    t_idx, p_idx = t_idx.ravel(), p_idx.ravel()
+    yaw, pitch, roll = angles[p_idx].T
+    temperature = temps[t_idx]
+    m_body = frames.nav_to_body(m_nav, yaw, pitch, roll)
+    raw = _measure(m_body, temperature, config.errors, config.T0_C, rng)
+    return _record({"position": names[p_idx]}, yaw, pitch, roll, temperature, raw)
+
+
+def turntable(config: SimulationConfig, rng) -> pd.DataFrame:
+    """The turntable record: 8 headings, a full roll revolution at each, warming electronics."""
+    m_nav = config.reference_field().enu
+    n_rev = int(round(config.samples_per_revolution * config.revolutions_per_heading))
+    headings = np.deg2rad(np.asarray(config.headings_deg, dtype=float))
+    heading_idx = np.repeat(np.arange(headings.size), n_rev)
+    roll = np.tile(np.arange(n_rev) * 2 * np.pi / config.samples_per_revolution, headings.size)
+    roll = np.mod(roll, 2 * np.pi)
+    yaw = headings[heading_idx]
+    pitch = np.deg2rad(config.turntable_tilt_deg) * rng.standard_normal(headings.size)[heading_idx]
+    time = np.arange(yaw.size) / config.turntable_sample_rate_Hz
+    t0, t1 = config.turntable_temperature_start_C, config.turntable_temperature_end_C
+    temperature = t0 + (t1 - t0) * (1 - np.exp(-time / config.turntable_warmup_s))
+    m_body = frames.nav_to_body(m_nav, yaw, pitch, roll)
+    raw = _measure(m_body, temperature, config.errors, config.T0_C, rng)
+    return _record({"time_s": time, "heading": heading_idx}, yaw, pitch, roll, temperature, raw)
+
+
+def flight(config: SimulationConfig, rng) -> pd.DataFrame:
+    """A flight-like record: fast spin, slow pitch-over and yaw drift, rising temperature."""
+    m_nav = config.reference_field().enu
+    n = int(round(config.flight_duration_s * config.flight_sample_rate_Hz))
+    time = np.arange(n) / config.flight_sample_rate_Hz
+    s = time / config.flight_duration_s
+    spin0, spin1 = config.flight_spin_start_Hz, config.flight_spin_end_Hz
+    spin_hz = spin0 + (spin1 - spin0) * s
+    roll = np.mod(2 * np.pi * np.cumsum(spin_hz) / config.flight_sample_rate_Hz, 2 * np.pi)
+    pitch = np.deg2rad(config.flight_elevation_start_deg
+                       + (config.flight_elevation_end_deg - config.flight_elevation_start_deg) * s)
+    yaw = np.deg2rad(config.flight_azimuth_deg + config.flight_yaw_drift_deg * np.sin(np.pi * s))
+    t0, t1 = config.flight_temperature_start_C, config.flight_temperature_end_C
+    temperature = t0 + (t1 - t0) * s
+    m_body = frames.nav_to_body(m_nav, yaw, pitch, roll)
+    raw = _measure(m_body, temperature, config.errors, config.T0_C, rng)
+    return _record({"time_s": time}, yaw, pitch, roll, temperature, raw)
+
+
+def truth(config: SimulationConfig, seed: int) -> dict:
+    """Every true parameter of the experiment, JSON-ready."""
+    errs = config.errors.sensor_errors(config.T0_C)
+    ref = config.reference_field()
+    return {
+        "seed": seed,
+        "config": config.to_dict(),
+        "reference_field": {
+            "source": ref.source, "total_nT": float(ref.total_nT),
+            "inclination_deg": float(ref.inclination_deg),
+            "declination_deg": float(ref.declination_deg), "enu_nT": [float(v) for v in ref.enu],
+        },
+        "A": errs.A.tolist(),
+        "G_nT": errs.G.tolist(),
+        "scale_coeffs": errs.scale_coeffs.tolist(),
+        "bias_coeffs_nT": errs.bias_coeffs.tolist(),
+        "noise_rms_nT": float(config.errors.noise_rms_nT),
+    }
+
+
+def experiment(config: SimulationConfig | None = None, seed: int = 2021) -> dict:
+    """The whole simulated experiment: {'thermal_chamber', 'turntable', 'flight', 'truth'}.
+
+    One generator per record, spawned from ``seed``, so changing one record's settings
+    leaves the others' samples unchanged.
+    """
+    config = config or SimulationConfig()
+    rngs = [np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(3)]
+    return {
+        "thermal_chamber": thermal_chamber(config, rngs[0]),
+        "turntable": turntable(config, rngs[1]),
+        "flight": flight(config, rngs[2]),
+        "truth": truth(config, seed),
+    }
+
+
+def with_errors(config: SimulationConfig, **changes) -> SimulationConfig:
+    """A copy of ``config`` with some sensor-error fields changed."""
+    return replace(config, errors=replace(config.errors, **changes))
+
+
+#: The sensor-error fields that :func:`match_uncalibrated_errors` adjusts, with datasheet bounds
+#: and the decimals they are rounded to: gains +/-20 % part to part; offsets up to +/-0.5 gauss
+#: (50 000 nT) before set/reset; non-orthogonality 0.5-3 deg; installation misalignment 2 deg.
+MATCHED_FIELDS = {
+    "gains": ((0.8, 1.2), 3),
+    "offset_nT": ((-50000.0, 50000.0), -2),
+    "nonorthogonality_deg": ((-3.0, 3.0), 2),
+    "misalignment_deg": ((-2.0, 2.0), 2),
+}
+_SCALE = {"gains": 1.0, "offset_nT": 1e4, "nonorthogonality_deg": 1.0, "misalignment_deg": 1.0}
+
+
+def uncalibrated_errors(config: SimulationConfig, seed: int = 2021) -> pd.Series:
+    """Table 3 "before" percentages of the turntable record simulated with ``config``."""
+    from projmag import pipeline
+
+    rng = np.random.default_rng(np.random.SeedSequence(seed).spawn(3)[1])
+    record = turntable(config, rng)
+    return pipeline.evaluate(pipeline.readings(record), record, config.reference_field())["percent"]
+
+
+def match_uncalibrated_errors(config: SimulationConfig | None = None, seed: int = 2021,
+                              targets=None) -> tuple[SensorErrorParams, pd.Series]:
+    """Choose gains, offsets and axis angles (within datasheet bounds) so the *uncalibrated*
+    errors match ``targets`` (default: the paper's Table 3 "before" column).
+
+    This is how :data:`DEFAULT_ERRORS` was chosen: the five "before" percentages are matched
+    in the least-squares sense of log ratios by the twelve fields of :data:`MATCHED_FIELDS`,
+    the temperature and noise terms held at their datasheet-sized values. It sets the
+    starting point of the experiment only; nothing on the "after" side enters. Returns the
+    rounded errors and the percentages they give.
+    """
+    from scipy.optimize import least_squares
+
+    config = config or SimulationConfig()
+    targets = pd.Series(targets or PAPER_TABLE3_BEFORE)
+    names = list(MATCHED_FIELDS)
+    lo = np.concatenate([np.full(3, MATCHED_FIELDS[n][0][0] / _SCALE[n]) for n in names])
+    hi = np.concatenate([np.full(3, MATCHED_FIELDS[n][0][1] / _SCALE[n]) for n in names])
+
+    def errors_for(p, rounded=False):
+        values = {}
+        for i, n in enumerate(names):
+            v = p[3 * i:3 * i + 3] * _SCALE[n]
+            v = np.round(v, MATCHED_FIELDS[n][1]) if rounded else v
+            values[n] = tuple(float(x) for x in v)
+        return replace(config.errors, **values)
+
+    def residual(p):
+        got = uncalibrated_errors(replace(config, errors=errors_for(p)), seed)
+        return np.log(got[targets.index].to_numpy() / targets.to_numpy())
+
+    p0 = np.concatenate([np.asarray(getattr(config.errors, n)) / _SCALE[n] for n in names])
+    sol = least_squares(residual, np.clip(p0, lo, hi), bounds=(lo, hi), diff_step=1e-3)
+    best = errors_for(sol.x, rounded=True)
+    return best, uncalibrated_errors(replace(config, errors=best), seed)

@@ -1,0 +1,470 @@
+"""Temperature calibration, Eq. (4)-(9), and the compensation used in Eq. (19).
+
+Error model, Eq. (1)-(3): ``raw(T) = C(T) (A m_b + G) + H(T)`` with ``C(T0) = I``.
+
+What the chamber protocol can identify
+---------------------------------------
+At the reference temperature, ``raw(T0) = A m_b + G + H(T0)``, so for the *same orientation*
+(a repeatable fixture position) and any offset vector ``b0``::
+
+    raw(T) = C(T) (raw(T0) - b0) + h(T),     h(T) = H(T) + C(T) (b0 - H(T0))
+
+per axis: an exact straight line in ``raw(T0) - b0``. The least-squares line of Eq. (8)/(9)
+therefore returns the slope ``c_k(T)`` and an intercept ``h_k(T)`` -- what the print calls
+``H_k(T)`` -- whatever ``b0`` is. It is *not* the ``H(T)`` of Eq. (1): with the print's
+``b0 = H(T0)`` of Eq. (5)/(7) (which in fact measures ``G + H(T0)`` for y and z, and for x
+also the vertical-field leak ``A_xz m_up``) it is ``H(T) + C(T) G`` plus that leak. Inverting
+the line gives the reading the sensor would have produced at T0 in the same orientation::
+
+    raw_T0 = b0 + (raw(T) - h(T)) / c(T)            (exact, noise-free, for any b0)
+
+since ``b0 + (raw - H(T))/c - (b0 - H(T0)) = A m_b + G + H(T0)``. This is how the
+``(M^A(T) - G(T)) / C(T)`` of Eq. (19) is read here: the print's ``G(T)`` there is the
+``H(T)`` of Eq. (8)-(9), and the ``b0`` added back keeps the result on the T0 scale, so the
+ellipsoid fit (``projmag.ellipsoid``) then removes the remaining centre and matrix.
+
+Eq. (8) prints ``c1(T0) = c2(T0) = c3(T0)``; the scale is **1** at the reference temperature by
+definition (readings at T0 are declared to be the "theoretical output"), and ``h(T0) = b0``.
+``fit_temperature_model(..., anchor_reference=True)`` imposes both exactly. The printed
+constraint alone does not fix the common value: ``C A = (s C)(A / s)`` reproduces the chamber
+data for any ``s``; see :func:`printed_eq8_model`.
+
+Protocol table
+--------------
+A pandas DataFrame, one row per measurement, columns ``temperature_C`` (chamber set point, degC),
+``position`` (str) and ``mx_nT``, ``my_nT``, ``mz_nT`` (raw readings). Positions (all required
+at every temperature):
+
+* ``x_000``, ``x_090``, ``x_180``, ``x_270``: shell level, turned clockwise in the horizontal
+  plane in 90 deg steps, Eq. (4)-(5), (8). Used for the x axis only.
+* ``y_max``, ``y_min``: body y along +field / -field, Eq. (6)-(7), (9). Used for y only.
+* ``z_max``, ``z_min``: body z along +field / -field. Used for z only.
+
+Repeated rows of one (temperature, position) are averaged first (the "average of the i-th
+measurement" of Eq. (4)); the averages are the data of every equation below. The same position
+name at two temperatures must be the same physical orientation: that pairing is what makes
+Eq. (8)/(9) a line.
+"""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+
+from projmag.errors import CalibrationError
+from projmag.model import REFERENCE_TEMPERATURE_C
+
+READING_COLUMNS = ("mx_nT", "my_nT", "mz_nT")
+REQUIRED_COLUMNS = ("temperature_C", "position", *READING_COLUMNS)
+X_POSITIONS = ("x_000", "x_090", "x_180", "x_270")
+Y_POSITIONS = ("y_max", "y_min")
+Z_POSITIONS = ("z_max", "z_min")
+AXIS_POSITIONS = (X_POSITIONS, Y_POSITIONS, Z_POSITIONS)
+POSITIONS = X_POSITIONS + Y_POSITIONS + Z_POSITIONS
+ALLOWED_DEGREES = (1, 2, 3)
+_T_ATOL = 1e-9  # set points closer than this (degC) are the same temperature
+
+
+class TemperatureRangeWarning(UserWarning):
+    """Compensation asked for a temperature outside the calibrated chamber range."""
+
+
+# --------------------------------------------------------------------------- table handling
+
+
+@dataclass(frozen=True, eq=False)
+class _Averaged:
+    temperatures: np.ndarray  # (n,) sorted distinct set points
+    means: np.ndarray  # (n, len(POSITIONS), 3) mean raw reading per (T, position)
+
+
+def _average_table(table) -> _Averaged:
+    """Validate the protocol table and average repeats per (temperature, position)."""
+    if not isinstance(table, pd.DataFrame):
+        raise ValueError(f"table: expected a pandas DataFrame, got {type(table).__name__}")
+    missing = [c for c in REQUIRED_COLUMNS if c not in table.columns]
+    if missing:
+        raise ValueError(
+            f"table: missing column(s) {missing}; expected columns {list(REQUIRED_COLUMNS)}"
+        )
+    if len(table) == 0:
+        raise CalibrationError("table: no rows")
+    numeric = {}
+    for col in ("temperature_C", *READING_COLUMNS):
+        values = pd.to_numeric(table[col], errors="coerce").to_numpy(dtype=float)
+        bad = ~np.isfinite(values)
+        if bad.any():
+            row = table.index[int(np.argmax(bad))]
+            raise ValueError(
+                f"table: column {col!r} must hold finite numbers; row {row!r} has "
+                f"{table[col].loc[row]!r} ({int(bad.sum())} bad row(s) in total)"
+            )
+        numeric[col] = values
+    positions = table["position"].astype(str).to_numpy()
+    unknown = sorted(set(positions) - set(POSITIONS))
+    if unknown:
+        raise ValueError(
+            f"table: unknown position(s) {unknown}; expected only {list(POSITIONS)}"
+        )
+    t_raw = numeric["temperature_C"]
+    # group set points that agree to _T_ATOL
+    order = np.sort(np.unique(t_raw))
+    keep = np.concatenate([[True], np.diff(order) > _T_ATOL])
+    temperatures = order[keep]
+    t_index = np.searchsorted(temperatures, t_raw + _T_ATOL, side="right") - 1
+    p_index = pd.Categorical(positions, categories=list(POSITIONS)).codes.astype(int)
+    n_t, n_p = len(temperatures), len(POSITIONS)
+    flat = t_index * n_p + p_index
+    counts = np.bincount(flat, minlength=n_t * n_p).reshape(n_t, n_p)
+    if (counts == 0).any():
+        gaps = [
+            f"{temperatures[i]:g} degC: {[POSITIONS[j] for j in np.flatnonzero(counts[i] == 0)]}"
+            for i in np.flatnonzero((counts == 0).any(axis=1))
+        ]
+        raise CalibrationError(
+            "table: every temperature needs every position; missing " + "; ".join(gaps)
+        )
+    readings = np.column_stack([numeric[c] for c in READING_COLUMNS])
+    sums = np.zeros((n_t * n_p, 3))
+    np.add.at(sums, flat, readings)
+    means = (sums / counts.reshape(-1, 1)).reshape(n_t, n_p, 3)
+    return _Averaged(temperatures=temperatures, means=means)
+
+
+def _check_scalar(name, value):
+    try:
+        out = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name}: expected a finite number, got {value!r}") from None
+    if not np.isfinite(out):
+        raise ValueError(f"{name}: expected a finite number, got {value!r}")
+    return out
+
+
+def _check_b0(b0):
+    arr = np.asarray(b0, dtype=float)
+    if arr.shape != (3,) or not np.all(np.isfinite(arr)):
+        raise ValueError(f"b0: expected a finite array of shape (3,) in nT, got {b0!r}")
+    return arr
+
+
+def _index_of(avg: _Averaged, temperature, name):
+    hit = np.flatnonzero(np.abs(avg.temperatures - temperature) <= _T_ATOL)
+    if hit.size == 0:
+        raise CalibrationError(
+            f"{name}={temperature:g} degC is not a chamber temperature of the table; "
+            f"present: {[float(t) for t in avg.temperatures]}"
+        )
+    return int(hit[0])
+
+
+def _position_columns(axis):
+    return [POSITIONS.index(p) for p in AXIS_POSITIONS[axis]]
+
+
+def _reference_bias(avg: _Averaged, i0):
+    """Eq. (5) for x (mean of the 4 headings), Eq. (7) for y, z (mean of max and min)."""
+    return np.array([avg.means[i0, _position_columns(k), k].mean() for k in range(3)])
+
+
+def _line(avg: _Averaged, i, i0, b0):
+    """Eq. (8)-(9): per-axis least-squares line raw(T) = c (raw(T0) - b0) + h."""
+    c, h = np.empty(3), np.empty(3)
+    for k in range(3):
+        cols = _position_columns(k)
+        u = avg.means[i0, cols, k] - b0[k]
+        v = avg.means[i, cols, k]
+        du = u - u.mean()
+        suu = du @ du
+        if not suu > 1e-12 * max(1.0, float(np.abs(u).max()) ** 2):
+            raise CalibrationError(
+                f"axis {'xyz'[k]}: readings at T0 in positions {list(AXIS_POSITIONS[k])} do "
+                "not differ, so Eq. (8)/(9) cannot separate scale from bias"
+            )
+        c[k] = (du @ (v - v.mean())) / suu
+        h[k] = v.mean() - c[k] * u.mean()
+    return c, h
+
+
+# --------------------------------------------------------------------------- public functions
+
+
+def reference_bias(table, T0=REFERENCE_TEMPERATURE_C):
+    """Bias at the reference temperature, (3,) nT: Eq. (5) for x, Eq. (7) for y and z.
+
+    x: mean of the x readings over the four level headings ``x_000 ... x_270``; y (z): mean of
+    the y (z) readings with the axis along +field and -field. Repeats are averaged first.
+    What this measures is ``G + H(T0)`` for y and z, and for x additionally ``A_xz m_up`` (the
+    vertical field does not cancel over level headings); it does not matter for the
+    compensation (see the module docstring).
+    """
+    T0 = _check_scalar("T0", T0)
+    avg = _average_table(table)
+    return _reference_bias(avg, _index_of(avg, T0, "T0"))
+
+
+def scale_and_bias_at(table, T, b0, T0=REFERENCE_TEMPERATURE_C):
+    """Eq. (8)-(9) at one chamber temperature: ``(c, h)``, each (3,).
+
+    For axis k, the mean readings at T are regressed (least squares, slope and intercept) on
+    the mean readings at T0 minus ``b0[k]`` in the same positions: x over the four level
+    headings (their x readings differ by the horizontal field, about +-F_h), y over
+    ``y_max``/``y_min`` and z over ``z_max``/``z_min`` (they span that axis's full range, +-F),
+    so the regressor has spread and the slope is well determined. Only the axis's own
+    component is used, as in the print. ``c`` is the slope ``c_k(T)``, ``h`` the intercept
+    (the print's ``H_k(T)``); at T = T0 they are exactly 1 and ``b0``.
+    """
+    T = _check_scalar("T", T)
+    T0 = _check_scalar("T0", T0)
+    b0 = _check_b0(b0)
+    avg = _average_table(table)
+    return _line(avg, _index_of(avg, T, "T"), _index_of(avg, T0, "T0"), b0)
+
+
+@dataclass(frozen=True, eq=False)
+class PerTemperature:
+    """Per-chamber-temperature results of Eq. (8)-(9) used in the curve fit (for plots)."""
+
+    temperatures: np.ndarray  # (n,) degC
+    scale: np.ndarray  # (n, 3) c_k(T_i)
+    bias: np.ndarray  # (n, 3) h_k(T_i), nT
+
+
+def _readonly(arr):
+    arr = np.array(arr, dtype=float)
+    arr.setflags(write=False)
+    return arr
+
+
+def _poly_eval(coeffs, dt):
+    powers = dt[..., None] ** np.arange(coeffs.shape[1])
+    return np.einsum("...j,kj->...k", powers, coeffs)
+
+
+@dataclass(frozen=True, eq=False)
+class TemperatureModel:
+    """Fitted temperature laws c_k(T), h_k(T) and the compensation of Eq. (19).
+
+    ``scale_coeffs[k, j]`` / ``bias_coeffs[k, j]``: coefficient of ``(T - T0)**j``, lowest
+    power first (the print's ``a0 + a1 T + a2 T^2`` written about T0; same model). Note the
+    convention differs from ``SensorErrors.scale_coeffs``, which omits the constant 1.
+    """
+
+    T0: float
+    b0: np.ndarray
+    scale_coeffs: np.ndarray
+    bias_coeffs: np.ndarray
+    temperature_range: tuple
+    per_temperature: PerTemperature
+    anchored: bool = True
+
+    def __post_init__(self):
+        object.__setattr__(self, "T0", _check_scalar("T0", self.T0))
+        object.__setattr__(self, "b0", _readonly(_check_b0(self.b0)))
+        for name in ("scale_coeffs", "bias_coeffs"):
+            value = np.asarray(getattr(self, name), dtype=float)
+            if value.ndim != 2 or value.shape[0] != 3 or not np.all(np.isfinite(value)):
+                raise ValueError(f"{name}: expected a finite array of shape (3, degree+1)")
+            object.__setattr__(self, name, _readonly(value))
+        lo, hi = (_check_scalar("temperature_range", v) for v in self.temperature_range)
+        if lo > hi:
+            raise ValueError(f"temperature_range: expected (min, max), got {(lo, hi)}")
+        object.__setattr__(self, "temperature_range", (lo, hi))
+        pt = self.per_temperature
+        object.__setattr__(
+            self,
+            "per_temperature",
+            PerTemperature(_readonly(pt.temperatures), _readonly(pt.scale), _readonly(pt.bias)),
+        )
+        object.__setattr__(self, "anchored", bool(self.anchored))
+
+    @property
+    def degree(self):
+        return self.scale_coeffs.shape[1] - 1
+
+    def _dt(self, temperature_C, name="temperature_C"):
+        t = np.asarray(temperature_C, dtype=float)
+        if not np.all(np.isfinite(t)):
+            raise ValueError(f"{name}: expected finite temperatures in degC")
+        return t - self.T0
+
+    def scale(self, temperature_C):
+        """c_k(T), shape (..., 3)."""
+        return _poly_eval(self.scale_coeffs, self._dt(temperature_C))
+
+    def bias(self, temperature_C):
+        """h_k(T) (the print's H_k(T) of Eq. (8)-(9)), nT, shape (..., 3)."""
+        return _poly_eval(self.bias_coeffs, self._dt(temperature_C))
+
+    def compensate(self, raw, temperature_C):
+        """Equivalent reading at T0: ``b0 + (raw - h(T)) / c(T)``, shape (..., 3).
+
+        The temperature part of Eq. (19), ``(M^A(T) - G(T)) / C(T)``, read with the print's
+        ``G(T)`` = the ``H(T)`` of Eq. (8)-(9) and ``b0`` added back (module docstring); exact
+        for any ``b0``. The ellipsoid fit then removes the remaining centre and matrix.
+
+        ``raw`` (..., 3) nT; ``temperature_C`` broadcasts against ``raw[..., 0]``. Warns
+        (:class:`TemperatureRangeWarning`, once per call) if any temperature lies outside
+        ``temperature_range``: the polynomials are extrapolated there.
+        """
+        raw = np.asarray(raw, dtype=float)
+        if raw.ndim == 0 or raw.shape[-1] != 3:
+            raise ValueError(f"raw: expected shape (..., 3) in nT, got {raw.shape}")
+        if not np.all(np.isfinite(raw)):
+            raise ValueError("raw: expected finite readings (nT), found NaN or inf")
+        t = np.asarray(temperature_C, dtype=float)
+        try:
+            t = np.broadcast_to(t, np.broadcast_shapes(t.shape, raw.shape[:-1]))
+        except ValueError:
+            raise ValueError(
+                f"temperature_C: shape {t.shape} does not broadcast against raw[..., 0] "
+                f"of shape {raw.shape[:-1]}"
+            ) from None
+        dt = self._dt(t)
+        lo, hi = self.temperature_range
+        outside = (t < lo) | (t > hi)
+        if outside.any():
+            beyond = np.maximum(lo - t, t - hi)
+            warnings.warn(
+                f"{int(outside.sum())} of {t.size} sample(s) outside the calibrated range "
+                f"[{lo:g}, {hi:g}] degC, by up to {float(beyond.max()):.3g} degC; "
+                "c(T) and h(T) are extrapolated",
+                TemperatureRangeWarning,
+                stacklevel=2,
+            )
+        c = _poly_eval(self.scale_coeffs, dt)
+        h = _poly_eval(self.bias_coeffs, dt)
+        return self.b0 + (raw - h) / c
+
+    def to_dict(self):
+        """JSON-ready dict (plain floats and lists); ``from_dict`` restores it bit for bit."""
+        pt = self.per_temperature
+        return {
+            "T0": float(self.T0),
+            "b0": self.b0.tolist(),
+            "scale_coeffs": self.scale_coeffs.tolist(),
+            "bias_coeffs": self.bias_coeffs.tolist(),
+            "temperature_range": [float(v) for v in self.temperature_range],
+            "anchored": bool(self.anchored),
+            "per_temperature": {
+                "temperatures": pt.temperatures.tolist(),
+                "scale": pt.scale.tolist(),
+                "bias": pt.bias.tolist(),
+            },
+        }
+
+    @classmethod
+    def from_dict(cls, d):
+        """Inverse of :meth:`to_dict`."""
+        try:
+            pt = d["per_temperature"]
+            return cls(
+                T0=d["T0"],
+                b0=d["b0"],
+                scale_coeffs=d["scale_coeffs"],
+                bias_coeffs=d["bias_coeffs"],
+                temperature_range=tuple(d["temperature_range"]),
+                per_temperature=PerTemperature(
+                    np.asarray(pt["temperatures"], dtype=float),
+                    np.asarray(pt["scale"], dtype=float),
+                    np.asarray(pt["bias"], dtype=float),
+                ),
+                anchored=d.get("anchored", True),
+            )
+        except KeyError as exc:
+            raise ValueError(f"d: missing key {exc.args[0]!r} for TemperatureModel") from None
+
+
+def _fit_poly(dt, y, degree, anchor):
+    """Least squares of y (n, 3) on powers of dt (n,); anchor: fixed constant term."""
+    s = max(float(np.abs(dt).max()), 1.0)  # column scaling for conditioning
+    x = dt / s
+    if anchor is None:
+        powers = np.arange(degree + 1)
+        target = y
+    else:
+        powers = np.arange(1, degree + 1)
+        target = y - anchor
+    design = x[:, None] ** powers
+    sol, *_ = np.linalg.lstsq(design, target, rcond=None)
+    coeffs = (sol / s ** powers[:, None]).T  # (3, len(powers))
+    if anchor is not None:
+        coeffs = np.column_stack([np.broadcast_to(anchor, (3,)), coeffs])
+    return coeffs
+
+
+def fit_temperature_model(table, T0=REFERENCE_TEMPERATURE_C, degree=2, anchor_reference=True):
+    """Eq. (4)-(9) and the quadratic fit of section 1.2(3): a :class:`TemperatureModel`.
+
+    b0 from Eq. (5)/(7) at T0; at every chamber temperature (T0 included) ``c_k(T)``,
+    ``h_k(T)`` from Eq. (8)/(9); then each is fitted by a polynomial of ``degree`` (1, 2 or 3)
+    in ``T - T0``. ``anchor_reference=True`` constrains ``c_k(T0) = 1`` and
+    ``h_k(T0) = b0_k`` exactly (the "= 1" missing from the printed Eq. (8)); ``False`` is the
+    print's free ``a0 + a1 T + a2 T^2``. Needs at least ``degree + 1`` distinct temperatures
+    (T0 included) when anchored and ``degree + 2`` when free, so the fit is overdetermined
+    and not a mere interpolation; otherwise :class:`CalibrationError`.
+    """
+    T0 = _check_scalar("T0", T0)
+    if isinstance(degree, bool) or degree not in ALLOWED_DEGREES:
+        raise ValueError(f"degree: expected one of {ALLOWED_DEGREES}, got {degree!r}")
+    degree = int(degree)
+    avg = _average_table(table)
+    i0 = _index_of(avg, T0, "T0")
+    n_t = len(avg.temperatures)
+    need = degree + 1 + (0 if anchor_reference else 1)
+    if n_t < need:
+        kind = "anchored" if anchor_reference else "free (anchor_reference=False)"
+        raise CalibrationError(
+            f"table: a {kind} degree-{degree} fit needs at least {need} distinct chamber "
+            f"temperatures including T0={T0:g} degC; got {n_t}: "
+            f"{[float(t) for t in avg.temperatures]}"
+        )
+    b0 = _reference_bias(avg, i0)
+    lines = [_line(avg, i, i0, b0) for i in range(n_t)]  # loop over temperatures only
+    scale = np.array([c for c, _ in lines])
+    bias = np.array([h for _, h in lines])
+    dt = avg.temperatures - T0
+    if anchor_reference:
+        scale_coeffs = _fit_poly(dt, scale, degree, np.ones(3))
+        bias_coeffs = _fit_poly(dt, bias, degree, b0)
+    else:
+        scale_coeffs = _fit_poly(dt, scale, degree, None)
+        bias_coeffs = _fit_poly(dt, bias, degree, None)
+    return TemperatureModel(
+        T0=T0,
+        b0=b0,
+        scale_coeffs=scale_coeffs,
+        bias_coeffs=bias_coeffs,
+        temperature_range=(float(avg.temperatures.min()), float(avg.temperatures.max())),
+        per_temperature=PerTemperature(avg.temperatures, scale, bias),
+        anchored=anchor_reference,
+    )
+
+
+def printed_eq8_model(model: TemperatureModel, common_scale):
+    """Eq. (8) as printed: ``c1(T0) = c2(T0) = c3(T0)`` with the common value left open.
+
+    Returns ``model`` with every ``c_k(T)`` multiplied by ``common_scale``, so
+    ``c_k(T0) = common_scale`` for all k: the printed constraint holds, and together with an
+    ellipsoid matrix divided by ``common_scale`` it reproduces the chamber data equally well
+    (``C A = (s C)(A / s)``), so the data cannot reject it. Kept only to demonstrate the
+    erratum: its :meth:`~TemperatureModel.compensate` is no longer the reading at T0, but
+    ``b0 + (raw_T0 - b0) / common_scale``, a magnitude error of ``1/s - 1`` against any
+    calibration made at T0.
+    """
+    s = _check_scalar("common_scale", common_scale)
+    if s <= 0:
+        raise ValueError(f"common_scale: expected a positive number, got {s}")
+    pt = model.per_temperature
+    return TemperatureModel(
+        T0=model.T0,
+        b0=model.b0,
+        scale_coeffs=model.scale_coeffs * s,
+        bias_coeffs=model.bias_coeffs,
+        temperature_range=model.temperature_range,
+        per_temperature=PerTemperature(pt.temperatures, pt.scale * s, pt.bias),
+        anchored=False,
+    )
