@@ -8,7 +8,7 @@ theta about the new x, then roll gamma about the new y::
     C_n^b = R_y(gamma) @ R_x(theta) @ R_z(-phi)              Eq. (23)
 
 The print's Eq. (20) has the sign of sin(phi) that belongs to R_z(+phi); its product
-with (21) and (22) is not the matrix printed in (23). See ``projmag.printed.eq20``.
+with (21) and (22) is not the matrix printed in (23). See :func:`printed_eq20`.
 """
 
 import numpy as np
@@ -95,6 +95,18 @@ def euler_from_dcm(dcm):
     if dcm.shape[-2:] != (3, 3):
         raise ValueError(f"dcm: expected shape (..., 3, 3), got {dcm.shape}")
     pitch = np.arcsin(np.clip(dcm[..., 1, 2], -1.0, 1.0))
-    yaw = np.mod(np.arctan2(dcm[..., 1, 0], dcm[..., 1, 1]), 2 * np.pi)
-    roll = np.mod(np.arctan2(-dcm[..., 0, 2], dcm[..., 2, 2]), 2 * np.pi)
+    yaw = wrap_2pi(np.arctan2(dcm[..., 1, 0], dcm[..., 1, 1]))
+    roll = wrap_2pi(np.arctan2(-dcm[..., 0, 2], dcm[..., 2, 2]))
     return yaw, pitch, roll
+
+
+def wrap_pi(angle):
+    """Wrap radians to (-pi, pi]."""
+    angle = np.asarray(angle, dtype=float)
+    return angle - 2 * np.pi * np.ceil((angle - np.pi) / (2 * np.pi))
+
+
+def wrap_2pi(angle):
+    """Wrap radians to [0, 2 pi); unlike a bare ``np.mod``, -1e-17 gives 0, not 2 pi."""
+    wrapped = np.mod(angle, 2 * np.pi)
+    return np.where(wrapped >= 2 * np.pi, 0.0, wrapped)

@@ -20,6 +20,8 @@ estimate; the number of samples flagged invalid is reported beside).
 import numpy as np
 import pandas as pd
 
+from projmag.frames import wrap_pi
+
 ANGLE_NORMALISER_DEG = 90.0
 QUANTITIES = ("x_field", "y_field", "z_field", "pitch", "roll")
 LABELS = {
@@ -32,11 +34,6 @@ def rms(values, axis=0):
     """Root mean square along ``axis``."""
     values = np.asarray(values, dtype=float)
     return np.sqrt(np.mean(values**2, axis=axis))
-
-
-def wrap_angle(angle):
-    """Wrap radians to (-pi, pi]."""
-    return np.pi - np.mod(np.pi - np.asarray(angle, dtype=float), 2 * np.pi)
 
 
 def field_errors(m_body, m_ref_body, total_nT):
@@ -55,7 +52,7 @@ def field_errors(m_body, m_ref_body, total_nT):
 
 def angle_error(estimated, reference):
     """RMS of the wrapped angle error: (degrees, % of 90 deg). Inputs in radians."""
-    err = np.rad2deg(rms(wrap_angle(np.asarray(estimated) - np.asarray(reference)).ravel()))
+    err = np.rad2deg(rms(wrap_pi(np.asarray(estimated) - np.asarray(reference)).ravel()))
     return float(err), float(100.0 * err / ANGLE_NORMALISER_DEG)
 
 
