@@ -1,0 +1,822 @@
+"""Ellipsoid fit and soft/hard-iron correction, Eq. (10)-(19).
+
+After temperature compensation a reading is modelled as ``y = A m + c`` with ``A`` a
+general 3x3 matrix (gains, non-orthogonality, misalignment), ``c`` the centre (hard iron
+plus offset) and ``|m| = F``. The readings then lie on the ellipsoid
+
+    (y - H0)^T K (y - H0) = 1,   H0 = -E^-1 F_,   K = E / (H0^T E H0 - d)     Eq. (16), (17)
+
+of the 10-parameter quadric Eq. (10), ``xi = [a, b, c, f, g, h, p, q, r, d]`` with the
+design columns of Eq. (13)/(14), ``[x^2, y^2, z^2, 2xy, 2xz, 2yz, 2x, 2y, 2z, 1]``, so that
+``E = [[a, f, g], [f, b, h], [g, h, c]]`` and ``F_ = [p, q, r]``.
+
+Departures from the print (BRIEF point 5), each with a worked test in
+``tests/test_ellipsoid.py``:
+
+* Eq. (18): ``Q = A^T A`` must equal ``K F^2`` with ``F`` the reference field magnitude
+  (the print writes ``Q = K (H^T H)``); without ``F^2`` the corrected field has magnitude 1.
+* Eq. (19): the correction is the *symmetric square root* ``W = U Sigma^(1/2) U^T`` of
+  ``Q = U Sigma U^T``, so that ``|W (y - H0)| = F``; the print's ``A = U Sigma U^T`` (kept as
+  :func:`printed_eq19_correction`) does not map the ellipsoid onto a sphere.
+* Non-observability: any ``R W`` with ``R`` a rotation maps the ellipsoid onto the same
+  sphere. The fit gives ``W = R A^-1`` for an *unknown* rotation ``R``; the symmetric
+  square root is just the representative with ``R`` chosen so that ``W`` is symmetric.
+  **The rotation between the sensor axes and the body axes is not observable from the
+  sphere fit** and must come from a reference attitude (e.g. turntable angles).
+
+Methods (``fit_ellipsoid(method=...)``):
+
+``"paper"``
+    Eq. (15): minimise ``xi^T D^T D xi``. The print states no constraint, but one is needed
+    to exclude ``xi = 0``. We use ``||xi|| = 1``: it is the plain reading of Eq. (15) and
+    the classic total-least-squares algebraic fit (the eigenvector of ``D^T D`` with the
+    smallest eigenvalue). It is not ellipsoid-specific (it can return a hyperboloid, which
+    raises :class:`~projmag.errors.CalibrationError`), it is not invariant to translation
+    or scaling of the data, and it is biased under noise.
+``"li-griffiths"``
+    Li & Griffiths (2004), "Least squares ellipsoid specific fitting": minimise
+    ``xi^T D^T D xi`` subject to ``4J - I^2 = 1`` (``k = 4``), ``I = a + b + c``,
+    ``J = ab + bc + ca - f^2 - g^2 - h^2``, solved as a generalised eigenproblem on the
+    quadratic 6x6 block after eliminating the 4 linear terms,
+    ``v2 = -S22^-1 S21 v1``. ``4J - I^2 > 0`` is sufficient for an ellipsoid; with
+    ``k = 4`` it also admits every ellipsoid whose shortest semi-axis is at least half the
+    longest, ample for a magnetometer (gains within a factor of 2). The constraint depends
+    only on rotation invariants of ``E`` and is homogeneous, so this fit is invariant to
+    the internal similarity scaling below.
+``"ml"``
+    Geometric / maximum-likelihood refinement by ``scipy.optimize.least_squares`` (trf,
+    analytic Jacobian) of the centre (3) and the 6 free entries of a symmetric ``W``,
+    started from the li-griffiths result. The residual is ``|W (y_i - c)| - F`` divided by
+    its gradient norm with respect to ``y_i``, ``g_i = |W^2 (y_i - c)| / |W (y_i - c)|``
+    (Sampson's first-order orthogonal distance in sensor space, nT), so the fit is the
+    maximum-likelihood one for isotropic Gaussian sensor noise to first order. The plain
+    ``|W (y_i - c)| - F`` measures distance in the *corrected* space: on partial coverage it
+    favours shrinking ``W`` and was measured to be several times worse than li-griffiths
+    (60 deg cap, 200 nT), the normalised one better. When ``reference_magnitude`` is
+    given, ``F`` is fixed to it. Otherwise ``(W, F)`` has a scale gauge (``(a W, a F)`` fit
+    equally well): ``F`` is held at the li-griffiths estimate during the optimisation and
+    the result is rescaled afterwards to ``det(W) = 1``. The Jacobian is an N x 9 array:
+    unlike the algebraic methods, ``"ml"`` holds O(9 N) floats (use a subsample for 1e7).
+``"sphere"``, ``"diagonal"``
+    Reduced models by linear least squares on reduced design matrices: sphere
+    ``x^2 + y^2 + z^2 + 2px + 2qy + 2rz + d = 0`` (``W = s I``, hard iron only), diagonal
+    ``a x^2 + b y^2 + c z^2 + 2px + 2qy + 2rz + d = 0`` normalised by ``a + b + c = 1``
+    (``W`` diagonal).
+``"auto"``
+    Chooses among sphere, diagonal and full (li-griffiths) like MATLAB ``magcal(...,
+    'auto')`` but by an explicit rule; see :func:`fit_ellipsoid`.
+
+Scale of ``F``: with ``reference_magnitude=None`` the fit's own estimate is used, chosen so
+that ``det(W) = 1`` (volume preserving), i.e. ``F = det(K)^(-1/6)``.
+
+Numerical conditioning: the samples are translated by their mean ``mu`` and divided by
+their RMS distance ``s`` from it before ``D`` is built (``u = (y - mu) / s``), so the
+columns of ``D`` are O(1); the quadric in ``u`` is transformed back to nT exactly. ``D^T D``
+is accumulated in chunks of :data:`CHUNK_ROWS` rows, so ``N = 1e7`` samples never build an
+N x 10 matrix.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.optimize import least_squares
+
+from projmag.errors import CalibrationError
+
+__all__ = [
+    "CHUNK_ROWS",
+    "DEGENERATE_RATIO",
+    "AUTO_MAX_W_STD",
+    "AUTO_MAX_RMS_RATIO",
+    "METHODS",
+    "EllipsoidFit",
+    "fit_ellipsoid",
+    "quadric_center_and_shape",
+    "correction_from_shape",
+    "printed_eq19_correction",
+]
+
+CHUNK_ROWS = 65536
+"""Rows of ``D`` built at a time when accumulating ``D^T D``."""
+
+MIN_SAMPLES = 10
+"""Fewer samples than quadric coefficients cannot determine Eq. (10)."""
+
+DEGENERATE_RATIO = 1e-3
+"""Samples whose centred singular values satisfy ``s2/s1`` or ``s3/s1`` below this are
+collinear / coplanar (``CalibrationError``). 1e-3 of the extent is 50 nT on a 50 000 nT
+record, four times the HMC105x noise (12 nT), so real planar records (one heading, roll
+only) are caught while a +-10 deg band of directions (ratio ~0.15) passes."""
+
+AUTO_MAX_W_STD = 0.005
+"""``"auto"``: a model is supported if the predicted standard error of every entry of its
+``W`` (Gauss-Newton, relative to ``||W||``) is at most this: 0.5 % of the field, 250 nT on
+50 000 nT, a quarter of the ~2 % post-calibration error of the paper's Table 3."""
+
+AUTO_MAX_RMS_RATIO = 2.0
+"""``"auto"``: a reduced model is adequate only if its residual rms is at most this times
+the full model's (otherwise it is biased: soft-iron terms it cannot represent)."""
+
+METHODS = ("paper", "li-griffiths", "ml", "sphere", "diagonal", "auto")
+
+_MODEL_OF_METHOD = {
+    "paper": "full",
+    "li-griffiths": "full",
+    "ml": "full",
+    "sphere": "sphere",
+    "diagonal": "diagonal",
+}
+
+
+# --------------------------------------------------------------------------------------
+# Result
+# --------------------------------------------------------------------------------------
+
+
+def _frozen_array(value, shape, name):
+    arr = np.array(value, dtype=float)
+    if arr.shape != shape:
+        raise ValueError(f"EllipsoidFit.{name}: expected shape {shape}, got {arr.shape}")
+    arr.setflags(write=False)
+    return arr
+
+
+@dataclass(frozen=True, eq=False)
+class EllipsoidFit:
+    """Result of :func:`fit_ellipsoid`; the correction is ``m = W (y - center)``.
+
+    center : (3,) nT, ``H0`` of Eq. (17).
+    correction : (3, 3) symmetric positive definite ``W`` (sqrt of ``Q = K F^2``), Eq. (19)
+        as corrected; determined only up to a rotation ``R W`` (not observable).
+    field_magnitude : F in nT (the reference magnitude, or the det(W) = 1 estimate).
+    method : the method requested; model : "sphere", "diagonal" or "full".
+    quadric : (10,) ``xi = [a, b, c, f, g, h, p, q, r, d]`` of Eq. (10) in nT coordinates,
+        scaled to unit norm with ``a + b + c > 0``; None for ``"ml"``.
+    condition_number : conditioning of the problem actually solved, in the normalised
+        coordinates ``u``: for the homogeneous fits (paper, li-griffiths) the ratio of the
+        largest to the second-smallest eigenvalue of ``D^T D`` (the smallest is the
+        solution's; a small gap means a poorly determined fit); for the linear reduced fits
+        (sphere, diagonal) ``cond`` of their reduced normal matrix; for ``"ml"`` ``cond`` of
+        ``J^T J`` at the solution.
+    residual_rms, residual_max : of ``|W (y - c)| - F`` on the fitted samples, nT.
+    magnitude_spread : std / mean of ``|W (y - c)|`` on the fitted samples.
+    n_samples : samples fitted. notes : what was decided and why.
+    converged : True for the closed-form methods; least_squares' success for ``"ml"``.
+    n_iterations : Jacobian evaluations (trf iterations) for ``"ml"``, else None.
+    """
+
+    center: np.ndarray
+    correction: np.ndarray
+    field_magnitude: float
+    method: str
+    model: str
+    quadric: np.ndarray | None
+    condition_number: float
+    residual_rms: float
+    residual_max: float
+    magnitude_spread: float
+    n_samples: int
+    notes: tuple[str, ...] = field(default_factory=tuple)
+    converged: bool = True
+    n_iterations: int | None = None
+
+    def __post_init__(self):
+        object.__setattr__(self, "center", _frozen_array(self.center, (3,), "center"))
+        object.__setattr__(
+            self, "correction", _frozen_array(self.correction, (3, 3), "correction")
+        )
+        if self.quadric is not None:
+            object.__setattr__(self, "quadric", _frozen_array(self.quadric, (10,), "quadric"))
+        object.__setattr__(self, "notes", tuple(str(n) for n in self.notes))
+
+    def apply(self, samples):
+        """Corrected field ``W (samples - center)``, Eq. (19) as corrected; (..., 3) nT."""
+        arr = np.asarray(samples, dtype=float)
+        if arr.ndim < 1 or arr.shape[-1] != 3:
+            raise ValueError(f"samples: expected shape (..., 3) in nT, got {arr.shape}")
+        return (arr - self.center) @ self.correction.T
+
+    def to_dict(self):
+        """Plain lists, floats, str, int (JSON-ready); :meth:`from_dict` inverts it exactly."""
+        return {
+            "center": self.center.tolist(),
+            "correction": self.correction.tolist(),
+            "field_magnitude": float(self.field_magnitude),
+            "method": self.method,
+            "model": self.model,
+            "quadric": None if self.quadric is None else self.quadric.tolist(),
+            "condition_number": float(self.condition_number),
+            "residual_rms": float(self.residual_rms),
+            "residual_max": float(self.residual_max),
+            "magnitude_spread": float(self.magnitude_spread),
+            "n_samples": int(self.n_samples),
+            "notes": list(self.notes),
+            "converged": bool(self.converged),
+            "n_iterations": None if self.n_iterations is None else int(self.n_iterations),
+        }
+
+    @classmethod
+    def from_dict(cls, d):
+        """Inverse of :meth:`to_dict`."""
+        return cls(
+            center=np.array(d["center"], dtype=float),
+            correction=np.array(d["correction"], dtype=float),
+            field_magnitude=float(d["field_magnitude"]),
+            method=str(d["method"]),
+            model=str(d["model"]),
+            quadric=None if d["quadric"] is None else np.array(d["quadric"], dtype=float),
+            condition_number=float(d["condition_number"]),
+            residual_rms=float(d["residual_rms"]),
+            residual_max=float(d["residual_max"]),
+            magnitude_spread=float(d["magnitude_spread"]),
+            n_samples=int(d["n_samples"]),
+            notes=tuple(d["notes"]),
+            converged=bool(d["converged"]),
+            n_iterations=None if d["n_iterations"] is None else int(d["n_iterations"]),
+        )
+
+
+# --------------------------------------------------------------------------------------
+# Eq. (16)-(19)
+# --------------------------------------------------------------------------------------
+
+
+def _sym_from_quadric(xi):
+    a, b, c, f, g, h = xi[:6]
+    return np.array([[a, f, g], [f, b, h], [g, h, c]])
+
+
+def quadric_center_and_shape(quadric):
+    """Eq. (16)-(17): centre ``H0 = -E^-1 F`` and ``K = E / (H0^T E H0 - d)`` from ``xi``.
+
+    ``quadric`` is ``[a, b, c, f, g, h, p, q, r, d]`` (any overall scale and sign). Raises
+    :class:`CalibrationError` if the quadric is not a real ellipsoid: after normalising the
+    sign so that ``a + b + c > 0``, ``E`` must be positive definite and
+    ``H0^T E H0 - d > 0``.
+    """
+    xi = np.asarray(quadric, dtype=float)
+    if xi.shape != (10,) or not np.all(np.isfinite(xi)):
+        raise ValueError(f"quadric: expected 10 finite coefficients, got {xi!r}")
+    if xi[0] + xi[1] + xi[2] < 0:
+        xi = -xi
+    E = _sym_from_quadric(xi)
+    eig = np.linalg.eigvalsh(E)
+    if not eig[0] > 0:
+        raise CalibrationError(
+            "the fitted quadric is not an ellipsoid: E = [[a,f,g],[f,b,h],[g,h,c]] has "
+            f"eigenvalues {eig.tolist()} (after sign normalisation a+b+c > 0); an ellipsoid "
+            "needs all three positive. The data do not lie on an ellipsoid or do not cover "
+            "enough directions; use method='li-griffiths' or record more orientations."
+        )
+    H0 = -np.linalg.solve(E, xi[6:9])
+    denom = H0 @ E @ H0 - xi[9]
+    if not denom > 0:
+        raise CalibrationError(
+            f"the fitted quadric is an imaginary ellipsoid: H0^T E H0 - d = {denom:.3g}, "
+            "needs > 0."
+        )
+    K = E / denom
+    return H0, 0.5 * (K + K.T)
+
+
+def _sym_sqrt(Q):
+    w, U = np.linalg.eigh(0.5 * (Q + Q.T))
+    if not w[0] > 0:
+        raise CalibrationError(f"Q is not positive definite (eigenvalues {w.tolist()})")
+    return (U * np.sqrt(w)) @ U.T
+
+
+def _check_magnitude(reference_magnitude):
+    if reference_magnitude is None:
+        return None
+    try:
+        F = float(reference_magnitude)
+    except (TypeError, ValueError):
+        raise ValueError(
+            f"reference_magnitude: expected a positive number of nT or None, "
+            f"got {reference_magnitude!r}"
+        ) from None
+    if not np.isfinite(F) or F <= 0:
+        raise ValueError(
+            f"reference_magnitude: expected a positive finite number of nT or None, got {F!r}"
+        )
+    return F
+
+
+def correction_from_shape(K, reference_magnitude=None):
+    """Eq. (18)-(19) as corrected: ``W = sqrtm(K F^2) = U Sigma^(1/2) U^T`` and ``F``.
+
+    ``Q = K F^2`` (the squared reference magnitude, not the print's ``K (H^T H)``), and the
+    correction is its symmetric square root, so ``|W (y - H0)| = F`` on the ellipsoid.
+    With ``reference_magnitude=None``, ``F = det(K)^(-1/6)`` so that ``det(W) = 1``.
+    Returns ``(W, F)``.
+    """
+    K = np.asarray(K, dtype=float)
+    if K.shape != (3, 3) or not np.all(np.isfinite(K)):
+        raise ValueError(f"K: expected a finite (3, 3) matrix, got {K!r}")
+    F = _check_magnitude(reference_magnitude)
+    if F is None:
+        detK = np.linalg.det(K)
+        if not detK > 0:
+            raise CalibrationError(f"K is not positive definite (det {detK:.3g})")
+        F = float(detK ** (-1.0 / 6.0))
+    return _sym_sqrt(K * F**2), F
+
+
+def printed_eq19_correction(K, reference_magnitude):
+    """The print's calibration matrix "A = U Sigma U^T" (Eq. 18-19), for the erratum only.
+
+    The print forms ``Q = K (H^T H)``, decomposes ``Q = a^2 U Sigma U^T`` and takes
+    ``A = U Sigma U^T``. Reading ``H^T H`` and ``a^2`` as the squared reference magnitude
+    ``F^2`` (the only reading that makes the units work), ``a^2`` cancels the ``F^2``: the
+    result is ``U Sigma U^T`` from the SVD of ``K`` itself, with neither the ``F^2`` nor the
+    square root. It has units nT^-2 and, since ``K = W^2 / F^2`` and ``y - H0 = W^-1 m``,
+    maps a reading to ``W m / F^2``: the distortion is inverted, not removed.
+    ``reference_magnitude`` is validated and divided out as the print's ``a``.
+    """
+    K = np.asarray(K, dtype=float)
+    if K.shape != (3, 3) or not np.all(np.isfinite(K)):
+        raise ValueError(f"K: expected a finite (3, 3) matrix, got {K!r}")
+    F = _check_magnitude(reference_magnitude)
+    if F is None:
+        raise ValueError("reference_magnitude: the print's Q = K (H^T H) needs a magnitude")
+    Q = K * F**2
+    U, sigma, _ = np.linalg.svd(Q / F**2)
+    return (U * sigma) @ U.T
+
+
+# --------------------------------------------------------------------------------------
+# Data handling
+# --------------------------------------------------------------------------------------
+
+
+def _check_samples(samples):
+    arr = np.asarray(samples, dtype=float)
+    if arr.ndim < 2 or arr.shape[-1] != 3:
+        raise ValueError(f"samples: expected shape (N, 3) or (..., 3) in nT, got {arr.shape}")
+    arr = arr.reshape(-1, 3)
+    if not np.all(np.isfinite(arr)):
+        bad = int(np.count_nonzero(~np.all(np.isfinite(arr), axis=1)))
+        raise CalibrationError(f"samples: {bad} of {arr.shape[0]} rows contain NaN or inf")
+    if arr.shape[0] < MIN_SAMPLES:
+        raise CalibrationError(
+            f"samples: {arr.shape[0]} samples, the 10-coefficient quadric of Eq. (10) needs "
+            f"at least {MIN_SAMPLES}"
+        )
+    return arr
+
+
+def _chunks(n, chunk):
+    for start in range(0, n, chunk):
+        yield slice(start, min(start + chunk, n))
+
+
+def _moments(y, chunk):
+    """Mean and covariance of the samples, chunked (two passes)."""
+    n = y.shape[0]
+    total = np.zeros(3)
+    for sl in _chunks(n, chunk):
+        total += y[sl].sum(axis=0)
+    mu = total / n
+    cov = np.zeros((3, 3))
+    for sl in _chunks(n, chunk):
+        d = y[sl] - mu
+        cov += d.T @ d
+    return mu, cov / n
+
+
+def _design(u):
+    """Eq. (14): rows ``[x^2, y^2, z^2, 2xy, 2xz, 2yz, 2x, 2y, 2z, 1]``."""
+    x, y, z = u[:, 0], u[:, 1], u[:, 2]
+    return np.column_stack(
+        [x * x, y * y, z * z, 2 * x * y, 2 * x * z, 2 * y * z, 2 * x, 2 * y, 2 * z, np.ones_like(x)]
+    )
+
+
+def _normal_matrix(y, mu, s, chunk):
+    """``D^T D`` of Eq. (15) in normalised coordinates, accumulated ``chunk`` rows at a time."""
+    S = np.zeros((10, 10))
+    for sl in _chunks(y.shape[0], chunk):
+        D = _design((y[sl] - mu) / s)
+        S += D.T @ D
+    return S
+
+
+def _quadric_to_nT(xi_u, mu, s):
+    """Transform the quadric in ``u = (y - mu) / s`` to one in ``y`` (nT); unit norm."""
+    E = _sym_from_quadric(xi_u) / s**2
+    Fu = xi_u[6:9]
+    Fy = Fu / s - E @ mu
+    dy = mu @ E @ mu - 2.0 * (Fu @ mu) / s + xi_u[9]
+    xi = np.array([E[0, 0], E[1, 1], E[2, 2], E[0, 1], E[0, 2], E[1, 2], *Fy, dy])
+    xi = xi / np.linalg.norm(xi)
+    if xi[0] + xi[1] + xi[2] < 0:
+        xi = -xi
+    return xi
+
+
+def _residual_stats(y, center, W, F, chunk):
+    """rms and max of r = |W (y - c)| - F, and std/mean of |W (y - c)|, chunked."""
+    n = y.shape[0]
+    s1 = s2 = 0.0
+    rmax = 0.0
+    for sl in _chunks(n, chunk):
+        r = np.linalg.norm((y[sl] - center) @ W.T, axis=1) - F
+        s1 += r.sum()
+        s2 += (r * r).sum()
+        rmax = max(rmax, float(np.abs(r).max()))
+    mean_r = s1 / n
+    std = np.sqrt(max(s2 / n - mean_r * mean_r, 0.0))  # std of r = std of |W (y - c)|
+    return float(np.sqrt(s2 / n)), rmax, float(std / (F + mean_r))
+
+
+def _direction_coverage(y, center, chunk):
+    """Eigenvalues (ascending) of the scatter of unit directions from ``center`` (trace 1)."""
+    S = np.zeros((3, 3))
+    for sl in _chunks(y.shape[0], chunk):
+        d = y[sl] - center
+        nrm = np.linalg.norm(d, axis=1, keepdims=True)
+        d = d / np.where(nrm > 0, nrm, 1.0)
+        S += d.T @ d
+    return np.linalg.eigvalsh(S / y.shape[0])
+
+
+# --------------------------------------------------------------------------------------
+# Fits in normalised coordinates; each returns (xi_u, condition_number, notes)
+# --------------------------------------------------------------------------------------
+
+
+def _fit_paper(S):
+    """Eq. (15) with ``||xi|| = 1``: smallest eigenvector of ``D^T D``."""
+    w, V = np.linalg.eigh(S)
+    cond = w[-1] / w[1] if w[1] > 0 else np.inf
+    return V[:, 0], float(cond), ("constraint ||xi|| = 1 in normalised coordinates",)
+
+
+def _li_griffiths_constraint(k=4.0):
+    C = np.zeros((6, 6))
+    C[:3, :3] = k / 2.0 - 1.0
+    np.fill_diagonal(C[:3, :3], -1.0)
+    C[3:, 3:] = -k * np.eye(3)
+    return C
+
+
+def _fit_li_griffiths(S):
+    """Li & Griffiths (2004): min xi^T S xi s.t. 4J - I^2 = 1, via the 6x6 reduced pencil."""
+    S11, S12, S22 = S[:6, :6], S[:6, 6:], S[6:, 6:]
+    try:
+        T = -np.linalg.solve(S22, S12.T)  # v2 = T v1
+    except np.linalg.LinAlgError:
+        raise CalibrationError(
+            "samples: the linear block S22 of D^T D is singular; the data do not determine "
+            "the centre"
+        ) from None
+    M = S11 + S12 @ T
+    M = 0.5 * (M + M.T)
+    C = _li_griffiths_constraint(4.0)
+    # C^-1 M v = lambda v; the solution is the eigenvector with v^T C v > 0 (unique when
+    # M is positive definite) minimising v^T M v / v^T C v.
+    w, V = np.linalg.eig(np.linalg.solve(C, M))
+    best, best_obj = None, np.inf
+    for j in range(6):
+        v = np.real(V[:, j])
+        if abs(np.imag(w[j])) > 1e-9 * max(1.0, abs(w[j])):
+            continue
+        cv = v @ C @ v
+        if cv > 0:
+            obj = (v @ M @ v) / cv
+            if obj < best_obj:
+                best, best_obj = v / np.sqrt(cv), obj
+    if best is None:
+        raise CalibrationError(
+            "li-griffiths: no eigenvector satisfies 4J - I^2 > 0; the data admit no "
+            "ellipsoid with k = 4 (axis ratio above 2?)"
+        )
+    xi = np.concatenate([best, T @ best])
+    wS = np.linalg.eigvalsh(S)
+    cond = wS[-1] / wS[1] if wS[1] > 0 else np.inf
+    return xi, float(cond), ("constraint 4J - I^2 = 1 (Li & Griffiths 2004, k = 4)",)
+
+
+def _fit_linear(S, T, t0):
+    """min ||D (t0 + T theta)||^2 (linear least squares); returns xi (10,) and cond."""
+    N = T.T @ S @ T
+    rhs = -T.T @ S @ t0
+    try:
+        theta = np.linalg.solve(N, rhs)
+    except np.linalg.LinAlgError:
+        raise CalibrationError("samples: the reduced normal matrix is singular") from None
+    return t0 + T @ theta, float(np.linalg.cond(N))
+
+
+def _fit_sphere(S):
+    # xi = [1, 1, 1, 0, 0, 0, p, q, r, d]
+    t0 = np.zeros(10)
+    t0[:3] = 1.0
+    T = np.zeros((10, 4))
+    T[6:, :] = np.eye(4)
+    xi, cond = _fit_linear(S, T, t0)
+    return xi, cond, ("sphere x^2+y^2+z^2+2px+2qy+2rz+d = 0 by linear least squares",)
+
+
+def _fit_diagonal(S):
+    # xi = [a, b, 1 - a - b, 0, 0, 0, p, q, r, d]
+    t0 = np.zeros(10)
+    t0[2] = 1.0
+    T = np.zeros((10, 6))
+    T[0, 0] = T[1, 1] = 1.0
+    T[2, 0] = T[2, 1] = -1.0
+    T[6:, 2:] = np.eye(4)
+    xi, cond = _fit_linear(S, T, t0)
+    return xi, cond, ("diagonal quadric, a + b + c = 1, by linear least squares",)
+
+
+_ALGEBRAIC = {
+    "paper": _fit_paper,
+    "li-griffiths": _fit_li_griffiths,
+    "sphere": _fit_sphere,
+    "diagonal": _fit_diagonal,
+}
+
+
+_IU = np.triu_indices(3)
+_OFF = _IU[0] != _IU[1]
+
+
+def _unpack(theta):
+    """theta = [h (3), W[triu] (6)] -> h, symmetric W."""
+    W = np.zeros((3, 3))
+    W[_IU] = theta[3:]
+    return theta[:3], W + np.triu(W, 1).T
+
+
+def _sym_pairs(a, b):
+    """For each triu (j, k): a_j b_k + a_k b_j off the diagonal, a_j b_j on it; (n, 6)."""
+    ab = a[:, _IU[0]] * b[:, _IU[1]]
+    ba = a[:, _IU[1]] * b[:, _IU[0]]
+    return np.where(_OFF, ab + ba, ab)
+
+
+def _residuals(u, h, W, Fu):
+    """Sampson-normalised geometric residuals (|W d| - F) / g, g = |W^2 d| / |W d|."""
+    v = (u - h) @ W.T
+    n = np.linalg.norm(v, axis=1)
+    g = np.linalg.norm(v @ W.T, axis=1) / n
+    return (n - Fu) / g
+
+
+def _jacobian(u, h, W, Fu):
+    """Analytic d r_i / d [h, W[triu]] of :func:`_residuals`; (n, 9)."""
+    d = u - h
+    v = d @ W.T  # W d
+    p = v @ W.T  # W^2 d
+    q = p @ W.T  # W^3 d
+    n = np.linalg.norm(v, axis=1)
+    n = np.where(n > 0, n, np.finfo(float).tiny)
+    pn = np.linalg.norm(p, axis=1)
+    g = pn / n
+    rho = n - Fu
+    dn = np.empty((u.shape[0], 9))
+    dn[:, :3] = -p / n[:, None]
+    dn[:, 3:] = _sym_pairs(v, d) / n[:, None]
+    pdp = np.empty((u.shape[0], 9))  # p^T dp
+    pdp[:, :3] = -q @ W.T  # -(W^2 p)
+    pdp[:, 3:] = _sym_pairs(p, v) + _sym_pairs(q, d)
+    dg = pdp / (pn * n)[:, None] - (pn / n**2)[:, None] * dn
+    return dn / g[:, None] - (rho / g**2)[:, None] * dg
+
+
+def _ml_refine(u, h0, W0, Fu, max_nfev=200):
+    """least_squares on the Sampson residuals over h (3) and symmetric W (6), normalised."""
+
+    def fun(theta):
+        h, W = _unpack(theta)
+        return _residuals(u, h, W, Fu)
+
+    def jac(theta):
+        h, W = _unpack(theta)
+        return _jacobian(u, h, W, Fu)
+
+    theta0 = np.concatenate([h0, W0[_IU]])
+    res = least_squares(
+        fun, theta0, jac=jac, method="trf", x_scale="jac", ftol=1e-13, xtol=1e-13, gtol=1e-13,
+        max_nfev=max_nfev,
+    )
+    h, W = _unpack(res.x)
+    J = res.jac
+    cond = float(np.linalg.cond(J.T @ J))
+    return h, W, res, cond
+
+
+# Columns of the 9-column Jacobian that each model's parameters map to.
+_MODEL_JACOBIAN = {
+    "full": np.eye(9),
+    "diagonal": np.eye(9)[:, [0, 1, 2, 3, 6, 8]],
+    "sphere": np.column_stack([np.eye(9)[:, :3], np.eye(9)[:, [3, 6, 8]].sum(axis=1)]),
+}
+
+
+def _predicted_std(y, mu, s, center, W, F, model, chunk):
+    """Predicted standard errors of a model's parameters from its Gauss-Newton normal matrix.
+
+    Residuals of :func:`_residuals` with F held fixed; cov = sigma^2 (J^T J)^-1 with
+    sigma^2 = RSS / (N - k). Returns (max std of the W entries, dimensionless; max std of
+    the centre, nT).
+    """
+    P = _MODEL_JACOBIAN[model]
+    k = P.shape[1]
+    h = (center - mu) / s
+    N = np.zeros((k, k))
+    rss = 0.0
+    for sl in _chunks(y.shape[0], chunk):
+        u = (y[sl] - mu) / s
+        J = _jacobian(u, h, W, F / s) @ P
+        N += J.T @ J
+        r = _residuals(u, h, W, F / s)
+        rss += r @ r
+    sigma2 = rss / max(y.shape[0] - k, 1)
+    try:
+        cov = sigma2 * np.linalg.inv(N)
+    except np.linalg.LinAlgError:
+        return np.inf, np.inf
+    std = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+    return float(std[3:].max() / np.linalg.norm(W, 2)), float(std[:3].max() * s)
+
+
+# --------------------------------------------------------------------------------------
+# Public entry point
+# --------------------------------------------------------------------------------------
+
+
+def _from_xi(xi_u, mu, s, F):
+    """Centre, W, F (nT) from the quadric in normalised coordinates."""
+    h_u, K_u = quadric_center_and_shape(xi_u)
+    center = mu + s * h_u
+    K = K_u / s**2
+    W, F = correction_from_shape(K, F)
+    return center, W, F
+
+
+def _finish(y, center, W, F, method, model, quadric, cond, notes, chunk, converged=True,
+            n_iterations=None):
+    W = 0.5 * (W + W.T)
+    rms, rmax, spread = _residual_stats(y, center, W, F, chunk)
+    return EllipsoidFit(
+        center=center, correction=W, field_magnitude=float(F), method=method, model=model,
+        quadric=quadric, condition_number=float(cond), residual_rms=rms, residual_max=rmax,
+        magnitude_spread=spread, n_samples=int(y.shape[0]), notes=tuple(notes),
+        converged=bool(converged), n_iterations=n_iterations,
+    )
+
+
+def fit_ellipsoid(samples, method="paper", reference_magnitude=None, *, _chunk_rows=None):
+    """Fit Eq. (10) to ``samples`` and return the centre and correction, Eq. (15)-(19).
+
+    Parameters
+    ----------
+    samples : (N, 3) or (..., 3) array, nT, temperature-compensated readings (flattened).
+    method : one of :data:`METHODS`; see the module docstring.
+    reference_magnitude : reference field magnitude F (nT), or None to estimate it with
+        ``det(W) = 1``.
+
+    ``"auto"`` rule (coverage *and* noise, not coverage alone). Each of full
+    (li-griffiths), diagonal and sphere is fitted; for each, the Gauss-Newton normal matrix
+    ``J^T J`` of the ``"ml"`` residuals (F fixed) at that fit, with
+    ``sigma^2 = RSS / (N - k)``, predicts the standard error of every entry of ``W``
+    (relative to ``||W||``). A model is *determined* if that predicted error is at most
+    :data:`AUTO_MAX_W_STD` (0.005), and *adequate* if its residual rms is at most
+    :data:`AUTO_MAX_RMS_RATIO` (2) times the full model's (the full model is adequate by
+    definition). Among the determined and adequate models the lowest BIC,
+    ``N ln(RSS / N) + k ln N`` with k = 9, 6, 4, wins, so an ellipsoid that is really a
+    sphere is not over-fitted and a poorly covered record falls back to a reduced model
+    when that model fits. If no model is both, the full model (the least biased) is
+    returned with a WARNING note giving its predicted uncertainty: a reduced model that
+    misfits is not a safer answer, it is biased everywhere. The direction coverage
+    (smallest eigenvalue of the scatter of unit directions from the sphere centre; 1/3 for
+    the full sphere, 0 for a plane), every model's predicted errors, rms and BIC, and the
+    reason for the choice are in ``.notes``.
+
+    Raises
+    ------
+    ValueError : wrong shape of samples, bad reference_magnitude, unknown method.
+    CalibrationError : non-finite samples, fewer than 10, collinear or coplanar samples
+        (singular value ratio below :data:`DEGENERATE_RATIO`), or a fitted quadric that is
+        not an ellipsoid.
+    """
+    if method not in METHODS:
+        raise ValueError(f"method: expected one of {', '.join(METHODS)}, got {method!r}")
+    F_ref = _check_magnitude(reference_magnitude)
+    y = _check_samples(samples)
+    chunk = int(_chunk_rows or CHUNK_ROWS)
+
+    mu, cov = _moments(y, chunk)
+    sv = np.sqrt(np.clip(np.linalg.eigvalsh(cov)[::-1], 0.0, None))  # descending
+    if not sv[0] > 0:
+        raise CalibrationError("samples: all samples are identical")
+    ratios = sv / sv[0]
+    if ratios[1] < DEGENERATE_RATIO:
+        raise CalibrationError(
+            f"samples are collinear: singular values of the centred samples relative to the "
+            f"largest are {ratios.tolist()}; an ellipsoid fit needs s2/s1 and s3/s1 >= "
+            f"{DEGENERATE_RATIO:g} (rotate the sensor through more than one axis)"
+        )
+    if ratios[2] < DEGENERATE_RATIO:
+        raise CalibrationError(
+            f"samples are coplanar: singular values of the centred samples relative to the "
+            f"largest are {ratios.tolist()}; an ellipsoid fit needs s3/s1 >= "
+            f"{DEGENERATE_RATIO:g} (record orientations out of the plane, e.g. more headings)"
+        )
+    s = float(np.sqrt(np.trace(cov)))
+    S = _normal_matrix(y, mu, s, chunk)
+    base_notes = (f"normalised coordinates u = (y - mu)/s, s = {s:.6g} nT",)
+
+    if method in _ALGEBRAIC:
+        xi_u, cond, notes = _ALGEBRAIC[method](S)
+        center, W, F = _from_xi(xi_u, mu, s, F_ref)
+        return _finish(
+            y, center, W, F, method, _MODEL_OF_METHOD[method], _quadric_to_nT(xi_u, mu, s),
+            cond, base_notes + notes, chunk,
+        )
+
+    if method == "ml":
+        xi_u, _, _ = _fit_li_griffiths(S)
+        center0, W0, F0 = _from_xi(xi_u, mu, s, F_ref)
+        u = (y - mu) / s
+        h, W, res, cond = _ml_refine(u, (center0 - mu) / s, W0, F0 / s)
+        center = mu + s * h
+        F = F0
+        notes = [f"ml: least_squares trf, analytic Jacobian, status {res.status}, "
+                 f"nfev {res.nfev}, njev {res.njev}, started from li-griffiths"]
+        if F_ref is None:
+            a = np.linalg.det(W) ** (1.0 / 3.0)
+            W, F = W / a, F0 / a
+            notes.append("F free: held at the li-griffiths estimate, then rescaled to det(W) = 1")
+        return _finish(
+            y, center, W, F, method, "full", None, cond, base_notes + tuple(notes), chunk,
+            converged=bool(res.success), n_iterations=int(res.njev),
+        )
+
+    # auto
+    xi_s, _, _ = _fit_sphere(S)
+    c_s, _, _ = _from_xi(xi_s, mu, s, F_ref)
+    lam_min = float(_direction_coverage(y, c_s, chunk)[0])
+    n = y.shape[0]
+    notes = [f"auto: direction coverage lambda_min = {lam_min:.3g} (1/3 = full sphere)"]
+    fits = []
+    for model, fitter, k in (
+        ("full", _fit_li_griffiths, 9), ("diagonal", _fit_diagonal, 6), ("sphere", _fit_sphere, 4)
+    ):
+        try:
+            xi_u, cond, _ = fitter(S)
+            center, W, F = _from_xi(xi_u, mu, s, F_ref)
+        except CalibrationError as exc:
+            notes.append(f"auto: {model} rejected: {exc}")
+            continue
+        std_w, std_c = _predicted_std(y, mu, s, center, W, F, model, chunk)
+        rms, _, _ = _residual_stats(y, center, W, F, chunk)
+        bic = n * np.log(max(rms, 1e-300) ** 2) + k * np.log(n)
+        fits.append(dict(model=model, xi_u=xi_u, cond=cond, center=center, W=W, F=F,
+                         std_w=std_w, std_c=std_c, rms=rms, bic=bic))
+    if not fits:
+        raise CalibrationError("auto: no model could be fitted; " + "; ".join(notes))
+    full = next((f for f in fits if f["model"] == "full"), None)
+    rms_ref = full["rms"] if full is not None else min(f["rms"] for f in fits)
+    misfit = f" (misfit: above {AUTO_MAX_RMS_RATIO:g} x the full model)"
+    for f in fits:
+        f["supported"] = f["std_w"] <= AUTO_MAX_W_STD
+        f["adequate"] = f["model"] == "full" or f["rms"] <= AUTO_MAX_RMS_RATIO * rms_ref
+        notes.append(
+            f"auto: {f['model']}: predicted std of W entries {f['std_w']:.2g} (limit "
+            f"{AUTO_MAX_W_STD:g}{', exceeded' if not f['supported'] else ''}), of centre "
+            f"{f['std_c']:.3g} nT; residual rms {f['rms']:.4g} nT"
+            f"{'' if f['adequate'] else misfit}"
+            f"; BIC {f['bic']:.6g}"
+        )
+    good = [f for f in fits if f["supported"] and f["adequate"]]
+    if good:
+        best = min(good, key=lambda f: f["bic"])
+        if best["model"] == "full":
+            notes.append("auto: chose full: well determined by the data and lowest BIC")
+        elif full is not None and not full["supported"]:
+            notes.append(
+                f"auto: chose {best['model']}: the full model is not determined by the data "
+                "(too little coverage for the noise) and the reduced model fits; directions "
+                "outside the coverage are corrected only as well as the reduced model allows"
+            )
+        else:
+            notes.append(f"auto: chose {best['model']}: fits as well, lower BIC than full")
+    else:
+        best = full if full is not None else min(fits, key=lambda f: f["std_w"])
+        notes.append(
+            f"auto: WARNING no model is both determined and adequate; returning "
+            f"{best['model']} (smallest bias); its correction is uncertain by about "
+            f"{best['std_w']:.2g} of the field: record more orientations"
+        )
+    model, xi_u, cond = best["model"], best["xi_u"], best["cond"]
+    center, W, F = best["center"], best["W"], best["F"]
+    return _finish(
+        y, center, W, F, method, model, _quadric_to_nT(xi_u, mu, s), cond,
+        base_notes + tuple(notes), chunk,
+    )

@@ -1,0 +1,448 @@
+"""Tests of projmag.ellipsoid: Eq. (10)-(19), the BRIEF point 5 erratum, fits and failure modes."""
+
+import json
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy.spatial.transform import Rotation
+
+from projmag import ellipsoid as el
+from projmag.ellipsoid import (
+    EllipsoidFit,
+    correction_from_shape,
+    fit_ellipsoid,
+    printed_eq19_correction,
+    quadric_center_and_shape,
+)
+from projmag.errors import CalibrationError
+from projmag.frames import dcm_nav_to_body
+
+F = 50000.0
+FULL = ("paper", "li-griffiths", "ml")
+
+
+# ------------------------------------------------------------------ data generators
+
+
+def make_A(rng):
+    """Gains 0.8-1.2, non-orthogonality 1-3 deg, misalignment rotation up to 3 deg."""
+    gains = rng.uniform(0.8, 1.2, 3)
+    eps = np.deg2rad(rng.uniform(1, 3, 3)) * rng.choice([-1, 1], 3)
+    L = np.array([[1, 0, 0], [np.sin(eps[0]), np.cos(eps[0]), 0],
+                  [np.sin(eps[1]), np.sin(eps[2]), 1.0]])
+    L /= np.linalg.norm(L, axis=1, keepdims=True)
+    R = Rotation.from_rotvec(np.deg2rad(rng.uniform(-3, 3, 3))).as_matrix()
+    return np.diag(gains) @ L @ R
+
+
+def w_true(A):
+    """The symmetric representative sqrtm((A A^T)^-1) of W = R A^-1."""
+    w, U = np.linalg.eigh(np.linalg.inv(A @ A.T))
+    return (U * np.sqrt(w)) @ U.T
+
+
+def sphere_dirs(rng, n):
+    v = rng.normal(size=(n, 3))
+    return v / np.linalg.norm(v, axis=1, keepdims=True)
+
+
+def protocol_dirs(n_roll=180, inc_deg=48.8, dec_deg=-6.0):
+    """The paper's protocol: 8 headings, level shell, a full roll revolution at each."""
+    inc, dec = np.deg2rad(inc_deg), np.deg2rad(dec_deg)
+    mn = np.array([np.cos(inc) * np.sin(dec), np.cos(inc) * np.cos(dec), -np.sin(inc)])
+    yaw = np.repeat(np.arange(8) * np.pi / 4, n_roll)
+    roll = np.tile(np.linspace(0, 2 * np.pi, n_roll, endpoint=False), 8)
+    return dcm_nav_to_body(yaw, np.zeros_like(yaw), roll) @ mn
+
+
+def cap_dirs(rng, n, half_angle_deg):
+    z = rng.uniform(np.cos(np.deg2rad(half_angle_deg)), 1, n)
+    ph = rng.uniform(0, 2 * np.pi, n)
+    r = np.sqrt(1 - z * z)
+    return np.column_stack([r * np.cos(ph), r * np.sin(ph), z])
+
+
+def band_dirs(rng, n, half_width_deg):
+    s = np.sin(np.deg2rad(half_width_deg))
+    z = rng.uniform(-s, s, n)
+    ph = rng.uniform(0, 2 * np.pi, n)
+    r = np.sqrt(1 - z * z)
+    return np.column_stack([r * np.cos(ph), r * np.sin(ph), z])
+
+
+def readings(A, c, dirs, sigma=0.0, rng=None):
+    y = F * dirs @ A.T + c
+    if sigma:
+        y = y + sigma * rng.normal(size=y.shape)
+    return y
+
+
+@pytest.fixture(scope="module")
+def sensor():
+    rng = np.random.default_rng(1)
+    return make_A(rng), rng.uniform(-5000, 5000, 3)
+
+
+def errors(fit, A, c):
+    return np.linalg.norm(fit.center - c), np.abs(fit.correction - w_true(A)).max()
+
+
+# ------------------------------------------------------------------ noise-free round trip
+
+
+@pytest.mark.parametrize("method", FULL)
+@pytest.mark.parametrize("coverage", ["sphere", "protocol"])
+def test_round_trip_noise_free(sensor, method, coverage):
+    A, c = sensor
+    dirs = sphere_dirs(np.random.default_rng(2), 2000) if coverage == "sphere" else protocol_dirs()
+    y = readings(A, c, dirs)
+    fit = fit_ellipsoid(y, method, reference_magnitude=F)
+    W = fit.correction
+    np.testing.assert_allclose(fit.center, c, rtol=0, atol=1e-7)  # measured ~3e-11 nT
+    np.testing.assert_allclose(np.linalg.norm(fit.apply(y), axis=1), F, rtol=1e-12)
+    np.testing.assert_array_equal(W, W.T)
+    assert np.linalg.eigvalsh(W)[0] > 0
+    np.testing.assert_allclose(W, w_true(A), atol=1e-12)
+    assert fit.residual_max < 1e-6 and fit.magnitude_spread < 1e-13
+    assert fit.model == "full" and fit.converged and fit.n_samples == len(y)
+    assert (fit.quadric is None) == (method == "ml")
+
+
+@pytest.mark.parametrize("method", FULL)
+def test_rotation_between_sensor_and_body_is_not_observable(sensor, method):
+    """BRIEF point 5: the fit returns W = R A^-1 with R an unknown rotation, not A^-1."""
+    A, c = sensor
+    y = readings(A, c, sphere_dirs(np.random.default_rng(3), 1000))
+    fit = fit_ellipsoid(y, method, reference_magnitude=F)
+    R = fit.correction @ A
+    np.testing.assert_allclose(R.T @ R, np.eye(3), atol=1e-12)
+    assert np.linalg.det(R) == pytest.approx(1.0, abs=1e-12)
+    # the true misaligned A^-1 differs from W by that rotation ...
+    assert np.abs(fit.correction - np.linalg.inv(A)).max() > 1e-3
+    # ... and any rotation of the corrected field fits the sphere exactly as well
+    R2 = Rotation.from_rotvec([0.3, -0.2, 0.5]).as_matrix()
+    m_alt = (y - fit.center) @ (R2 @ fit.correction).T
+    np.testing.assert_allclose(np.linalg.norm(m_alt, axis=1), F, rtol=1e-12)
+
+
+def test_estimated_magnitude_is_volume_preserving(sensor):
+    A, c = sensor
+    y = readings(A, c, sphere_dirs(np.random.default_rng(4), 1000))
+    for method in FULL:
+        fit = fit_ellipsoid(y, method)
+        assert np.linalg.det(fit.correction) == pytest.approx(1.0, rel=1e-12)
+        # W = det(A)^(1/3) R A^-1, so F_est = det(A)^(1/3) F
+        assert fit.field_magnitude == pytest.approx(np.linalg.det(A) ** (1 / 3) * F, rel=1e-12)
+        np.testing.assert_allclose(fit.center, c, atol=1e-7)
+
+
+def test_quadric_is_eq14_ordering_in_nT(sensor):
+    A, c = sensor
+    y = readings(A, c, sphere_dirs(np.random.default_rng(5), 500))
+    for method in ("paper", "li-griffiths"):
+        xi = fit_ellipsoid(y, method).quadric
+        assert np.linalg.norm(xi) == pytest.approx(1.0) and xi[:3].sum() > 0
+        D = el._design(y)  # Eq. (14) columns in nT
+        assert np.abs(D @ xi).max() < 1e-9 * np.abs(D * xi).sum(axis=1).max()
+        H0, K = quadric_center_and_shape(xi)
+        np.testing.assert_allclose(H0, c, atol=1e-5)
+        np.testing.assert_allclose(K, np.linalg.inv(A @ A.T) / F**2, rtol=1e-8)
+    xi_lg = fit_ellipsoid(y, "li-griffiths").quadric
+    a, b, cc, f, g, h = xi_lg[:6]
+    assert 4 * (a * b + b * cc + cc * a - f * f - g * g - h * h) - (a + b + cc) ** 2 > 0
+
+
+# ------------------------------------------------------------------ noise
+
+
+@pytest.mark.parametrize("sigma", [12.0, 200.0])
+@pytest.mark.parametrize("method", FULL)
+def test_errors_shrink_with_n(sensor, method, sigma):
+    A, c = sensor
+    err = {}
+    for n in (400, 16000):
+        e = [errors(fit_ellipsoid(readings(A, c, sphere_dirs(r, n), sigma, r), method, F), A, c)
+             for r in (np.random.default_rng(10 + k) for k in range(3))]
+        err[n] = np.mean(e, axis=0)
+    # sqrt(40) = 6.3 expected; allow a factor 2.5 of slack
+    assert np.all(err[16000] < 0.4 * err[400])
+    assert err[16000][0] < 0.2 * sigma and err[16000][1] < 0.05 * sigma / F
+
+
+def test_ml_not_worse_than_li_griffiths(sensor):
+    A, c = sensor
+    for gen, factor in ((lambda r: cap_dirs(r, 1440, 60), 0.7), (lambda r: protocol_dirs(), 1.3)):
+        lg, ml = [], []
+        for k in range(4):
+            r = np.random.default_rng(100 + k)
+            y = readings(A, c, gen(r), 200.0, r)
+            lg.append(errors(fit_ellipsoid(y, "li-griffiths", F), A, c))
+            fit = fit_ellipsoid(y, "ml", F)
+            assert fit.converged and fit.n_iterations >= 1
+            ml.append(errors(fit, A, c))
+        # 60 deg cap: measured ml ~0.3x li-griffiths; protocol: equal within ~20 %
+        assert np.all(np.mean(ml, axis=0) < factor * np.mean(lg, axis=0))
+
+
+def test_ml_analytic_jacobian_matches_finite_differences():
+    rng = np.random.default_rng(0)
+    u = rng.normal(size=(20, 3))
+    h = 0.1 * rng.normal(size=3)
+    W = np.eye(3) + 0.1 * rng.normal(size=(3, 3))
+    W = 0.5 * (W + W.T)
+    theta = np.concatenate([h, W[el._IU]])
+    J = el._jacobian(u, h, W, 0.9)
+    eps = 1e-6
+    Jn = np.column_stack([
+        (el._residuals(u, *el._unpack(theta + eps * e), 0.9)
+         - el._residuals(u, *el._unpack(theta - eps * e), 0.9)) / (2 * eps)
+        for e in np.eye(9)
+    ])
+    np.testing.assert_allclose(J, Jn, atol=1e-8)
+
+
+# ------------------------------------------------------------------ BRIEF point 5 erratum
+
+
+@pytest.fixture(scope="module")
+def shape_fit(sensor):
+    A, c = sensor
+    y = readings(A, c, sphere_dirs(np.random.default_rng(6), 1000))
+    xi = fit_ellipsoid(y, "li-griffiths").quadric
+    H0, K = quadric_center_and_shape(xi)
+    return y, H0, K
+
+
+def test_eq19_printed_correction_does_not_map_ellipsoid_to_sphere(shape_fit):
+    y, H0, K = shape_fit
+    W, _ = correction_from_shape(K, F)
+    good = np.linalg.norm((y - H0) @ W.T, axis=1)
+    np.testing.assert_allclose(good, F, rtol=1e-10)
+    bad = np.linalg.norm((y - H0) @ printed_eq19_correction(K, F).T, axis=1)
+    raw = np.linalg.norm(y - H0, axis=1)
+    # K (y - H0) = W m / F^2: the distortion is inverted, not removed, about as large as raw
+    assert bad.std() / bad.mean() > 0.5 * raw.std() / raw.mean() > 0.02
+    assert good.std() / good.mean() < 1e-12
+    assert np.abs(bad.mean() / F - 1) > 0.99  # and the scale is nT^-2 times K: ~1/F
+    # the print's A^-1 in Eq. (19) is no better
+    worse = np.linalg.norm((y - H0) @ np.linalg.inv(printed_eq19_correction(K, F)).T, axis=1)
+    assert worse.std() / worse.mean() > 0.03
+
+
+def test_eq19_square_root_differs_from_printed_u_sigma_ut(shape_fit):
+    _, _, K = shape_fit
+    w, U = np.linalg.eigh(K * F**2)
+    printed = (U * w) @ U.T
+    root = (U * np.sqrt(w)) @ U.T
+    W, _ = correction_from_shape(K, F)
+    np.testing.assert_allclose(W, root, rtol=1e-12)
+    np.testing.assert_allclose(W @ W, K * F**2, rtol=1e-12)
+    assert np.abs(printed - root).max() > 0.05
+    np.testing.assert_allclose(printed_eq19_correction(K, F), K, rtol=1e-12)
+
+
+def test_eq18_q_without_f_squared_gives_unit_magnitude(shape_fit):
+    y, H0, K = shape_fit
+    W1, _ = correction_from_shape(K, 1.0)  # Q = K, the print's missing F^2
+    np.testing.assert_allclose(np.linalg.norm((y - H0) @ W1.T, axis=1), 1.0, rtol=1e-10)
+    WF, _ = correction_from_shape(K, F)
+    np.testing.assert_allclose(np.linalg.norm((y - H0) @ WF.T, axis=1), F, rtol=1e-10)
+
+
+# ------------------------------------------------------------------ bad input
+
+
+def test_too_few_samples(sensor):
+    A, c = sensor
+    y = readings(A, c, sphere_dirs(np.random.default_rng(7), 9))
+    with pytest.raises(CalibrationError, match="9 samples"):
+        fit_ellipsoid(y)
+    fit_ellipsoid(readings(A, c, sphere_dirs(np.random.default_rng(7), 10)))
+
+
+def test_coplanar_circle_raises(sensor):
+    A, c = sensor
+    ph = np.linspace(0, 2 * np.pi, 200, endpoint=False)
+    dirs = np.column_stack([np.cos(ph), np.sin(ph), np.zeros_like(ph)])
+    for method in el.METHODS:
+        with pytest.raises(CalibrationError, match="coplanar"):
+            fit_ellipsoid(readings(A, c, dirs), method)
+    # a single heading with roll only (the paper's protocol at one heading) is a circle too
+    with pytest.raises(CalibrationError, match="coplanar"):
+        fit_ellipsoid(readings(A, c, protocol_dirs()[:180]))
+
+
+def test_collinear_raises():
+    y = np.outer(np.linspace(-1, 1, 50), [3.0, 1.0, 2.0]) * 1e4
+    with pytest.raises(CalibrationError, match="collinear"):
+        fit_ellipsoid(y)
+
+
+def test_hyperboloid_is_not_an_ellipsoid_for_paper():
+    rng = np.random.default_rng(8)
+    t = rng.uniform(-1.5, 1.5, 500)
+    ph = rng.uniform(0, 2 * np.pi, 500)
+    r = np.sqrt(1 + t * t)  # x^2 + y^2 - z^2 = 1
+    y = 4e4 * np.column_stack([r * np.cos(ph), r * np.sin(ph), t]) + [1000.0, -2000.0, 500.0]
+    with pytest.raises(CalibrationError, match="not an ellipsoid"):
+        fit_ellipsoid(y, "paper")
+
+
+def test_non_finite_samples_raise(sensor):
+    A, c = sensor
+    y = readings(A, c, sphere_dirs(np.random.default_rng(9), 50))
+    y[3, 1] = np.nan
+    with pytest.raises(ValueError, match="samples"):
+        fit_ellipsoid(y)
+    y[3, 1] = np.inf
+    with pytest.raises(CalibrationError, match="samples"):
+        fit_ellipsoid(y)
+
+
+def test_bad_arguments(sensor):
+    A, c = sensor
+    y = readings(A, c, sphere_dirs(np.random.default_rng(9), 50))
+    with pytest.raises(ValueError, match="samples"):
+        fit_ellipsoid(y[:, :2])
+    with pytest.raises(ValueError, match="samples"):
+        fit_ellipsoid(y[0])
+    for bad in (-1.0, 0.0, np.nan, np.inf, "x"):
+        with pytest.raises(ValueError, match="reference_magnitude"):
+            fit_ellipsoid(y, reference_magnitude=bad)
+    with pytest.raises(ValueError, match="li-griffiths"):
+        fit_ellipsoid(y, method="magcal")
+    fit = fit_ellipsoid(y.reshape(5, 10, 3), reference_magnitude=F)  # (..., 3) flattened
+    assert fit.n_samples == 50
+
+
+# ------------------------------------------------------------------ reduced models and auto
+
+
+def test_auto_full_sphere_picks_full(sensor):
+    A, c = sensor
+    r = np.random.default_rng(11)
+    fit = fit_ellipsoid(readings(A, c, sphere_dirs(r, 2000), 12.0, r), "auto", F)
+    assert fit.model == "full" and fit.method == "auto"
+    assert any("chose full" in n for n in fit.notes)
+    r = np.random.default_rng(11)
+    fit = fit_ellipsoid(readings(A, c, protocol_dirs(), 12.0, r), "auto", F)
+    assert fit.model == "full"
+
+
+def test_auto_nearly_planar_record_picks_reduced_model_and_degrades():
+    """Directions within +-10 deg of a plane, 200 nT noise, a sensor with little soft iron."""
+    A = 1.05 * Rotation.from_rotvec([0.02, -0.03, 0.01]).as_matrix()
+    c = np.array([3000.0, -1500.0, 800.0])
+    r = np.random.default_rng(12)
+    y = readings(A, c, band_dirs(r, 1440, 10), 200.0, r)
+    fit = fit_ellipsoid(y, "auto", F)
+    assert fit.model == "sphere"
+    assert any("full model is not determined" in n for n in fit.notes)
+    assert any("full: predicted std" in n and "exceeded" in n for n in fit.notes)
+    full = fit_ellipsoid(y, "li-griffiths", F)
+    e_auto, e_full = errors(fit, A, c), errors(full, A, c)
+    assert e_auto[1] < 1e-3 < 0.02 < e_full[1]  # the full fit extrapolates noise
+    assert e_auto[0] < 100.0
+    assert fit.residual_rms < 1.2 * 200.0 * np.sqrt(1)  # at the noise level
+
+
+def test_auto_warns_when_no_model_is_determined(sensor):
+    A, c = sensor
+    r = np.random.default_rng(13)
+    y = readings(A, c, band_dirs(r, 1440, 10), 200.0, r)
+    fit = fit_ellipsoid(y, "auto", F)
+    assert fit.model == "full"
+    assert any("WARNING" in n for n in fit.notes)
+    assert any("sphere" in n and "misfit" in n for n in fit.notes)
+    # degraded but not nonsense: the fitted data are corrected to the noise level
+    assert fit.residual_rms < 250.0 and errors(fit, A, c)[1] < 0.1
+
+
+def test_reduced_models_exact_on_their_own_sensors():
+    c = np.array([-4000.0, 2500.0, 1000.0])
+    dirs = sphere_dirs(np.random.default_rng(14), 500)
+    A = np.diag([0.9, 1.1, 1.05])
+    fit = fit_ellipsoid(readings(A, c, dirs), "diagonal", F)
+    np.testing.assert_allclose(fit.correction, np.diag(1 / np.diag(A)), atol=1e-12)
+    np.testing.assert_allclose(fit.center, c, atol=1e-7)
+    assert fit.model == "diagonal"
+    fit = fit_ellipsoid(readings(1.1 * np.eye(3), c, dirs), "sphere", F)
+    np.testing.assert_allclose(fit.correction, np.eye(3) / 1.1, atol=1e-12)
+    np.testing.assert_allclose(fit.center, c, atol=1e-7)
+    auto = fit_ellipsoid(readings(1.1 * np.eye(3), c, dirs, 12.0, np.random.default_rng(0)),
+                         "auto", F)
+    assert auto.model == "sphere"  # BIC: a sphere is not over-fitted
+
+
+# ------------------------------------------------------------------ property test
+
+
+@settings(max_examples=25, deadline=None)
+@given(
+    eig=st.lists(st.floats(0.7, 1.3), min_size=3, max_size=3),
+    rotvec=st.lists(st.floats(-np.pi, np.pi), min_size=3, max_size=3),
+    center=st.lists(st.floats(-5000, 5000), min_size=3, max_size=3),
+    seed=st.integers(0, 2**31 - 1),
+)
+def test_li_griffiths_recovers_random_spd(eig, rotvec, center, seed):
+    U = Rotation.from_rotvec(rotvec).as_matrix()
+    W_true = (U * np.asarray(eig)) @ U.T
+    c = np.asarray(center)
+    y = F * sphere_dirs(np.random.default_rng(seed), 200) @ np.linalg.inv(W_true).T + c
+    fit = fit_ellipsoid(y, "li-griffiths", F)
+    np.testing.assert_allclose(np.linalg.norm(fit.apply(y), axis=1), F, rtol=1e-6)
+    np.testing.assert_allclose(fit.center, c, atol=1e-6 * F)
+    np.testing.assert_allclose(fit.correction, W_true, atol=1e-6)
+
+
+# ------------------------------------------------------------------ result object, streaming
+
+
+def test_to_dict_from_dict_round_trip_bit_for_bit(sensor):
+    A, c = sensor
+    r = np.random.default_rng(15)
+    y = readings(A, c, sphere_dirs(r, 300), 12.0, r)
+    for method in ("paper", "ml", "auto"):
+        fit = fit_ellipsoid(y, method)
+        d = json.loads(json.dumps(fit.to_dict()))
+        back = EllipsoidFit.from_dict(d)
+        for name in ("center", "correction"):
+            assert np.array_equal(getattr(back, name), getattr(fit, name))
+        assert (back.quadric is None and fit.quadric is None) or np.array_equal(
+            back.quadric, fit.quadric)
+        assert back.to_dict() == fit.to_dict()
+        assert back.field_magnitude == fit.field_magnitude and back.notes == fit.notes
+
+
+def test_apply_validates_shape(sensor):
+    A, c = sensor
+    fit = fit_ellipsoid(readings(A, c, sphere_dirs(np.random.default_rng(16), 100)), "paper", F)
+    assert fit.apply(np.zeros((2, 4, 3))).shape == (2, 4, 3)
+    assert fit.apply(c).shape == (3,)
+    with pytest.raises(ValueError, match="samples"):
+        fit.apply(np.zeros((5, 2)))
+    with pytest.raises(AttributeError):
+        fit.center = np.zeros(3)  # frozen
+    with pytest.raises(ValueError):
+        fit.center[0] = 1.0  # read-only array
+
+
+def test_chunked_normal_matrix_equals_dense(sensor, monkeypatch):
+    A, c = sensor
+    r = np.random.default_rng(17)
+    y = readings(A, c, sphere_dirs(r, 1003), 50.0, r)
+    mu, s = y.mean(axis=0), 5e4
+    D = el._design((y - mu) / s)
+    np.testing.assert_allclose(el._normal_matrix(y, mu, s, chunk=97), D.T @ D, rtol=1e-12,
+                               atol=1e-12 * np.abs(D.T @ D).max())
+    dense = fit_ellipsoid(y, "li-griffiths", F)
+    monkeypatch.setattr(el, "CHUNK_ROWS", 64)
+    chunked = fit_ellipsoid(y, "li-griffiths", F)
+    np.testing.assert_allclose(chunked.correction, dense.correction, rtol=1e-10)
+    np.testing.assert_allclose(chunked.center, dense.center, rtol=1e-10)
+    assert chunked.residual_rms == pytest.approx(dense.residual_rms, rel=1e-10)
+    private = fit_ellipsoid(y, "auto", F, _chunk_rows=100)
+    np.testing.assert_allclose(private.correction, fit_ellipsoid(y, "auto", F).correction,
+                               rtol=1e-10)
