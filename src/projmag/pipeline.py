@@ -12,11 +12,9 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
-from projmag import attitude, frames, metrics, temperature
+from projmag import attitude, frames, io, metrics, temperature
 from projmag.ellipsoid import EllipsoidFit, fit_ellipsoid
 from projmag.geomag import ReferenceField
-
-FIELD_COLUMNS = ["mx_nT", "my_nT", "mz_nT"]
 
 
 @dataclass(frozen=True)
@@ -32,13 +30,12 @@ class Calibration:
 
 
 def readings(df: pd.DataFrame) -> np.ndarray:
-    return df[FIELD_COLUMNS].to_numpy(dtype=float)
+    return df[io.FIELD_COLUMNS].to_numpy(dtype=float)
 
 
 def reference_attitude(df: pd.DataFrame):
     """(yaw, pitch, roll) in radians from the record's reference columns."""
-    return tuple(np.deg2rad(df[c].to_numpy(dtype=float)) for c in ("yaw_deg", "pitch_deg",
-                                                                   "roll_deg"))
+    return tuple(np.deg2rad(df[c].to_numpy(dtype=float)) for c in io.ATTITUDE_COLUMNS)
 
 
 def calibrate(chamber: pd.DataFrame, turntable: pd.DataFrame, ref: ReferenceField,
@@ -59,10 +56,19 @@ def evaluate(m_body, record: pd.DataFrame, ref: ReferenceField, pitch_hint=None)
                           valid=sol.valid)
 
 
-def table3_before_after(chamber, turntable, ref, method="paper") -> pd.DataFrame:
-    """Table 3 on a record: raw readings ("before") and the paper's calibration ("after")."""
-    before = evaluate(readings(turntable), turntable, ref)
-    cal = calibrate(chamber, turntable, ref, method=method)
-    after = evaluate(cal.apply(readings(turntable), turntable["temperature_C"].to_numpy()),
-                     turntable, ref)
+def calibrate_experiment(exp, method=None) -> Calibration:
+    """:func:`calibrate` with the experiment's own settings (``method`` overrides its fit)."""
+    cal = exp.calibration_settings
+    return calibrate(exp.thermal_chamber, exp.turntable, exp.reference,
+                     method=method or cal["ellipsoid_method"],
+                     T0=cal["reference_temperature_C"], degree=cal["temperature_degree"])
+
+
+def table3_before_after(exp, method=None) -> pd.DataFrame:
+    """Table 3 on the turntable record: raw ("before") and calibrated ("after") readings."""
+    record = exp.turntable
+    before = evaluate(readings(record), record, exp.reference)
+    cal = calibrate_experiment(exp, method)
+    after = evaluate(cal.apply(readings(record), record["temperature_C"].to_numpy()),
+                     record, exp.reference)
     return pd.concat({"before": before, "after": after}, axis=1)

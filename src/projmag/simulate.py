@@ -301,11 +301,22 @@ def flight(config: SimulationConfig, rng) -> pd.DataFrame:
     return _record({"time_s": time}, yaw, pitch, roll, temperature, raw)
 
 
+def _rounded(obj, digits=12):
+    """Round floats to ``digits`` significant digits so files do not depend on the last bit."""
+    if isinstance(obj, dict):
+        return {k: _rounded(v, digits) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_rounded(v, digits) for v in obj]
+    if isinstance(obj, float | np.floating):
+        return float(f"{obj:.{digits}g}")
+    return obj
+
+
 def truth(config: SimulationConfig, seed: int) -> dict:
-    """Every true parameter of the experiment, JSON-ready."""
+    """Every true parameter of the experiment, JSON-ready (floats to 12 significant digits)."""
     errs = config.errors.sensor_errors(config.T0_C)
     ref = config.reference_field()
-    return {
+    return _rounded({
         "seed": seed,
         "config": config.to_dict(),
         "reference_field": {
@@ -318,7 +329,7 @@ def truth(config: SimulationConfig, seed: int) -> dict:
         "scale_coeffs": errs.scale_coeffs.tolist(),
         "bias_coeffs_nT": errs.bias_coeffs.tolist(),
         "noise_rms_nT": float(config.errors.noise_rms_nT),
-    }
+    })
 
 
 def experiment(config: SimulationConfig | None = None, seed: int = 2021) -> dict:

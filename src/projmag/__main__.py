@@ -1,0 +1,5 @@
+import sys
+
+from projmag.cli import main
+
+sys.exit(main())
