@@ -1,0 +1,15 @@
+"""Figures for the book: the uninteresting plotting code, kept out of the notebooks.
+
+One module per part of the paper (``calibration``, ``attitude``, ``experiment``); all use
+:func:`new_figure` so every figure is readable at book width.
+"""
+
+import matplotlib.pyplot as plt
+
+BOOK_WIDTH_IN = 7.0
+
+
+def new_figure(nrows=1, ncols=1, height=3.6, **kwargs):
+    """A figure at book width with constrained layout: (fig, axes)."""
+    return plt.subplots(nrows, ncols, figsize=(BOOK_WIDTH_IN, height), layout="constrained",
+                        **kwargs)
