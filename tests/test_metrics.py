@@ -1,0 +1,55 @@
+"""Table 3 error measures: definitions, normalisers, bad input."""
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from projmag import metrics, simulate
+
+F = 50000.0
+
+
+def test_field_errors_are_rms_per_axis_in_nT_and_percent_of_F():
+    ref = np.zeros((4, 3))
+    out = np.array([[100.0, 0, 0], [-100.0, 0, 0], [100.0, 0, 30], [-100.0, 0, 30]])
+    nT, pct = metrics.field_errors(out, ref, F)
+    np.testing.assert_allclose(nT, [100.0, 0.0, np.sqrt(450.0)])
+    np.testing.assert_allclose(pct, 100 * nT / F)
+
+
+def test_angle_error_wraps_and_uses_90_degrees():
+    est = np.deg2rad([359.0, 1.0])
+    ref = np.deg2rad([1.0, 359.0])
+    deg, pct = metrics.angle_error(est, ref)
+    assert deg == pytest.approx(2.0)
+    assert pct == pytest.approx(100 * 2.0 / 90.0)
+
+
+def test_table3_layout_and_invalid_count():
+    n = 10
+    m = np.full((n, 3), 1.0)
+    valid = np.ones(n, bool)
+    valid[:3] = False
+    t = metrics.table3(m, np.zeros((n, 3)), F, np.zeros(n), np.full(n, 0.1), np.zeros(n),
+                       np.zeros(n), valid=valid)
+    assert list(t.index) == list(metrics.QUANTITIES)
+    assert list(t["unit"]) == ["nT"] * 3 + ["deg"] * 2
+    assert t.loc["roll", "error"] == pytest.approx(np.rad2deg(0.1))
+    assert t.attrs == {"n_samples": n, "n_invalid": 3}
+
+
+def test_abstract_claims_from_the_printed_table3():
+    claims = metrics.abstract_claims(simulate.PAPER_TABLE3_BEFORE, simulate.PAPER_TABLE3_AFTER)
+    assert claims["pitch_reduction_pct"] == pytest.approx(14.21)
+    assert claims["roll_reduction_pct"] == pytest.approx(30.72)
+    assert 19.0 < claims["field_reduction_pct"] < 22.0  # "nearly 20 %"
+    b, a = pd.Series(simulate.PAPER_TABLE3_BEFORE), pd.Series(simulate.PAPER_TABLE3_AFTER)
+    assert claims["field_reduction_pct"] == pytest.approx(
+        float((b - a)[["x_field", "y_field", "z_field"]].mean()))
+
+
+def test_bad_input_names_the_argument():
+    with pytest.raises(ValueError, match="m_body and m_ref_body"):
+        metrics.field_errors(np.zeros((3, 3)), np.zeros((4, 3)), F)
+    with pytest.raises(ValueError, match="total_nT"):
+        metrics.field_errors(np.zeros((3, 3)), np.zeros((3, 3)), 0.0)

@@ -1,0 +1,57 @@
+"""The paper's chain end to end on small simulated experiments."""
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from projmag import experiment, model, pipeline, simulate
+
+
+@pytest.fixture(scope="module")
+def exp():
+    return experiment.load()
+
+
+def test_noise_free_chain_leaves_only_the_unobservable_rotation():
+    cfg = simulate.SimulationConfig()
+    quiet = replace(cfg, errors=replace(cfg.errors, noise_density_nT_per_rtHz=0.0,
+                                        quantisation_nT=0.0, misalignment_deg=(0, 0, 0),
+                                        nonorthogonality_deg=(0, 0, 0)),
+                    turntable_tilt_deg=0.0)
+    data = simulate.experiment(quiet, seed=1)
+    ref = quiet.reference_field()
+    cal = pipeline.calibrate(data["thermal_chamber"], data["turntable"], ref)
+    rec = data["turntable"]
+    m = cal.apply(pipeline.readings(rec), rec["temperature_C"].to_numpy())
+    # with a diagonal A (no rotation to hide) the calibration is exact up to the quadratic
+    # temperature fit of a quadratic truth
+    table = pipeline.evaluate(m, rec, ref)
+    assert table.loc[["x_field", "y_field", "z_field"], "error"].max() < 0.5
+    assert table.loc[["pitch", "roll"], "error"].max() < 1e-3
+
+
+def test_table3_before_after_improves_every_quantity(exp):
+    t = pipeline.table3_before_after(exp)
+    assert (t[("after", "percent")] < t[("before", "percent")] / 5).all()
+    assert t[("before", "unit")].tolist() == ["nT"] * 3 + ["deg"] * 2
+
+
+def test_calibration_apply_matches_the_true_inverse_up_to_a_rotation(exp):
+    cal = pipeline.calibrate_experiment(exp)
+    params = {k: tuple(v) if isinstance(v, list) else v
+              for k, v in exp.truth["config"]["errors"].items()}
+    errs = simulate.SensorErrorParams(**params).sensor_errors()
+    rec = exp.turntable
+    raw = pipeline.readings(rec)
+    t = rec["temperature_C"].to_numpy()
+    ideal = model.remove_errors(raw, t, errs)
+    ours = cal.apply(raw, t)
+    # same magnitudes (a rotation preserves them) to the noise level
+    assert np.abs(np.linalg.norm(ours, axis=1) - np.linalg.norm(ideal, axis=1)).max() < 60.0
+
+
+def test_method_override(exp):
+    a = pipeline.calibrate_experiment(exp, method="li-griffiths")
+    assert a.ellipsoid.method == "li-griffiths"
+    assert pipeline.calibrate_experiment(exp).ellipsoid.method == "paper"
