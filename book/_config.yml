@@ -1,0 +1,117 @@
+# Jupyter Book 1 configuration. The book is built from the REPOSITORY ROOT, so that the
+# notebooks stay in notebooks/ and import the installed `projmag` library:
+#
+#   jupyter-book build . --config book/_config.yml --toc book/_toc.yml \
+#       --path-output book --all -W -n --keep-going        (= `make book`)
+#
+# HTML is written to book/_build/html (entry page: book/_build/html/index.html, which
+# redirects to book/intro.html). Nothing is downloaded at build or view time: MathJax is
+# served from the book's own _static/ (book/_ext/offline_mathjax.py).
+
+title: "Yin, Guan & Liu (2021), reproduced"
+author: projmag contributors
+copyright: "2026"
+logo: ""
+
+# Only the files listed in book/_toc.yml are built; the rest of the repository is pruned.
+only_build_toc_files: true
+exclude_patterns:
+  - .venv
+  - .git
+  - .ci
+  - .github
+  - .pytest_cache
+  - .ruff_cache
+  - .hypothesis
+  - .jupyter_cache
+  - "**/.ipynb_checkpoints"
+  - "**/__pycache__"
+  - book/_build
+  - build
+  - artifacts
+  - benchmarks
+  - data
+  - src
+  - tests
+  - tools
+  - README.md
+  - CONTRIBUTING.md
+
+execute:
+  # jupyter-cache keys on cell source only, so a cached build would keep stale numbers after
+  # a change in src/ or data/. A reproduction re-executes every notebook on every build.
+  execute_notebooks: force
+  timeout: 300            # seconds per cell
+  allow_errors: false     # a failing cell stops that notebook ...
+  run_in_temp: false      # cwd = the notebook's folder (notebooks/)
+  stderr_output: show
+
+parse:
+  myst_enable_extensions:
+    - amsmath
+    - colon_fence
+    - deflist
+    - dollarmath
+    - substitution
+  myst_dmath_double_inline: true
+
+bibtex_bibfiles:
+  - book/references.bib
+
+html:
+  use_edit_page_button: false
+  use_repository_button: false
+  use_issues_button: false
+  use_multitoc_numbering: false
+  home_page_in_navbar: true
+  extra_footer: ""
+  comments:
+    hypothesis: false
+    utterances: false
+
+# No launch buttons: they point at Binder/Colab/JupyterHub on the internet.
+launch_buttons:
+  notebook_interface: classic
+  binderhub_url: ""
+  jupyterhub_url: ""
+  colab_url: ""
+  deepnote_url: ""
+  thebe: false
+
+latex:
+  latex_engine: xelatex   # unicode (Chinese titles in the bibliography)
+
+sphinx:
+  extra_extensions:
+    - sphinx.ext.mathjax    # the default HTML math renderer, named explicitly
+  local_extensions:
+    offline_mathjax: _ext   # relative to this file: book/_ext/offline_mathjax.py
+    dedupe_scripts: _ext    # book/_ext/dedupe_scripts.py (duplicate inline <script> tags)
+  config:
+    # ... and fails the build (not only a warning) when a cell raises.
+    nb_execution_raise_on_error: true
+    nb_execution_show_tb: true
+    nb_merge_streams: true
+    # Equations: {math} blocks with :label: are numbered; {eq}`label` gives "(n)".
+    math_numfig: true
+    numfig: true
+    math_eqref_format: "({number})"
+    myst_heading_anchors: 3
+    # MathJax 3 from the book's own _static (copied there by offline_mathjax).
+    mathjax_path: mathjax/es5/tex-mml-chtml.js
+    # Bibliography: author-year citations, one bibliography page (book/bibliography.md).
+    bibtex_reference_style: author_year
+    bibtex_default_style: plain
+    # No external intersphinx inventories (they would be downloaded).
+    intersphinx_mapping: {}
+    html_show_sourcelink: true
+    # pydata-sphinx-theme logs a console error for an empty colour mode on first visit.
+    html_context:
+      default_mode: auto
+    html_theme_options:
+      home_page_in_toc: true
+      use_download_button: true
+      use_fullscreen_button: true
+      show_navbar_depth: 1
+      launch_buttons: {}
+      analytics: {}
