@@ -1,0 +1,276 @@
+"""The command line: `projmag simulate`, exit codes, messages, and the regeneration check."""
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from projmag import __version__, cli, experiment, io, simulate
+
+ROOT = Path(__file__).resolve().parents[1]
+DATA = ROOT / "data"
+PYTHON = ROOT / ".venv" / "bin" / "python"
+FILES = sorted(cli.SIMULATED_FILES)
+
+
+def contents(folder):
+    """{name: bytes} of every entry in ``folder`` (hidden temporaries included)."""
+    return {p.name: p.read_bytes() for p in sorted(Path(folder).iterdir())}
+
+
+def simulate_into(out, *extra):
+    return cli.main(["simulate", "--out", str(out), "--quiet", *extra])
+
+
+@pytest.fixture(scope="module")
+def default_run(tmp_path_factory):
+    """One default `projmag simulate` run, shared read-only by the tests that inspect it."""
+    out = tmp_path_factory.mktemp("default") / "out"
+    assert simulate_into(out) == 0
+    return out
+
+
+@pytest.fixture
+def run_copy(default_run, tmp_path):
+    """A private copy of the default run's output folder."""
+    out = tmp_path / "out"
+    shutil.copytree(default_run, out)
+    return out
+
+
+def test_simulated_file_names():
+    assert sorted(cli.SIMULATED_FILES) == ["experiment.toml", "flight.csv", "thermal_chamber.csv",
+                                           "truth.json", "turntable.csv"]
+
+
+def test_simulate_writes_the_five_files(default_run):
+    assert sorted(contents(default_run)) == FILES  # and nothing else: no temporaries left
+    for name in FILES:
+        assert os.stat(default_run / name).st_mode & 0o777 == 0o644
+
+
+@pytest.mark.parametrize("name", FILES)
+def test_regeneration_reproduces_the_shipped_data(default_run, name):
+    """The shipped data/ folder is exactly what `projmag simulate` writes (default seed)."""
+    assert (default_run / name).read_bytes() == (DATA / name).read_bytes()
+
+
+def test_simulated_output_loads_as_an_experiment(default_run):
+    loaded = experiment.load(default_run / "experiment.toml")
+    assert len(loaded.turntable) == 2880
+    assert loaded.truth["seed"] == 2021
+    assert loaded.reference.total_nT == pytest.approx(50_000, rel=0.01)
+
+
+def test_without_quiet_prints_checksums(tmp_path, capsys):
+    out = tmp_path / "loud"
+    assert cli.main(["simulate", "--out", str(out)]) == 0
+    captured = capsys.readouterr()
+    assert captured.err == ""
+    lines = captured.out.splitlines()
+    assert lines == [f"{io.sha256(out / name)}  {name}" for name in cli.SIMULATED_FILES]
+
+
+def test_second_run_refuses_to_overwrite(run_copy, capsys):
+    before = contents(run_copy)
+    stamps = {name: os.stat(run_copy / name).st_mtime_ns for name in FILES}
+    assert simulate_into(run_copy) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.endswith("\n")
+    assert err.startswith("projmag simulate: error: refusing to overwrite ")
+    for name in FILES:
+        assert str(run_copy / name) in err
+    assert "--force" in err
+    assert "Traceback" not in err
+    assert contents(run_copy) == before
+    assert {name: os.stat(run_copy / name).st_mtime_ns for name in FILES} == stamps
+
+
+def test_one_existing_file_is_enough_to_refuse(tmp_path, capsys):
+    out = tmp_path / "partial"
+    out.mkdir()
+    (out / "truth.json").write_text("mine\n")
+    assert simulate_into(out) == 2
+    err = capsys.readouterr().err
+    assert str(out / "truth.json") in err
+    assert "turntable.csv" not in err
+    assert contents(out) == {"truth.json": b"mine\n"}
+
+
+def test_force_overwrites_quietly(run_copy, capsys):
+    before = contents(run_copy)
+    (run_copy / "notes.txt").write_text("keep me\n")
+    (run_copy / "turntable.csv").write_text("edited\n")
+    (run_copy / "experiment.toml").unlink()
+    assert simulate_into(run_copy, "--force") == 0
+    assert capsys.readouterr() == ("", "")  # --quiet: nothing on success
+    assert (run_copy / "notes.txt").read_text() == "keep me\n"  # unrelated files left alone
+    (run_copy / "notes.txt").unlink()
+    assert contents(run_copy) == before
+
+
+def test_another_seed_gives_other_readings(default_run, tmp_path):
+    out = tmp_path / "seed7"
+    assert simulate_into(out, "--seed", "7") == 0
+    assert sorted(contents(out)) == FILES
+    for name in ("thermal_chamber", "turntable", "flight"):
+        a = io.read_record(default_run / f"{name}.csv", name)
+        b = io.read_record(out / f"{name}.csv", name)
+        assert a.shape == b.shape
+        assert not a["mx_nT"].equals(b["mx_nT"]), name
+        if "time_s" in a:
+            pd.testing.assert_series_equal(a["time_s"], b["time_s"])  # same protocol
+    assert (out / "truth.json").read_bytes() != (default_run / "truth.json").read_bytes()
+    assert json.loads((out / "truth.json").read_text())["seed"] == 7
+    assert "seed 7" in experiment.read_settings(out / "experiment.toml")["description"]["title"]
+
+
+def test_paper_table2_reference(tmp_path):
+    out = tmp_path / "t2"
+    assert simulate_into(out, "--reference", "paper-table2") == 0
+    loaded = experiment.load(out / "experiment.toml")
+    assert loaded.settings["reference"]["field"] == "paper-table2"
+    assert loaded.reference.total_nT == simulate.PAPER_TABLE2["total_nT"]
+
+
+def test_default_out_is_data_relative_to_cwd(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert cli.main(["simulate", "--quiet"]) == 0
+    assert sorted(contents(tmp_path / "data")) == FILES
+
+
+# --- argparse: version, help, bad options -----------------------------------------------------
+
+
+def exit_code(argv):
+    with pytest.raises(SystemExit) as info:
+        cli.main(argv)
+    return info.value.code
+
+
+def test_version(capsys):
+    assert exit_code(["--version"]) == 0
+    assert capsys.readouterr().out == f"projmag {__version__}\n"
+
+
+def test_help(capsys):
+    assert exit_code(["--help"]) == 0
+    out = capsys.readouterr().out
+    assert out.startswith("usage: projmag")
+    assert "simulate" in out and "--debug" in out
+
+
+def test_simulate_help(capsys):
+    assert exit_code(["simulate", "--help"]) == 0
+    out = capsys.readouterr().out
+    for option in ("--out", "--seed", "--reference", "--date", "--force", "--quiet"):
+        assert option in out
+    assert "2021" in out  # the default seed is shown
+
+
+@pytest.mark.parametrize("argv", [
+    [],
+    ["--bogus"],
+    ["simulat"],
+    ["simulate", "--bogus"],
+    ["simulate", "--seed", "seven"],
+    ["simulate", "--seed", "7.5"],
+    ["simulate", "--date", "mid-2021"],
+    ["simulate", "--reference", "wmm"],
+    ["simulate", "--out"],
+])
+def test_bad_options_exit_2(argv, tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    assert exit_code(argv) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("usage: projmag")
+    assert "error:" in err
+    assert list(tmp_path.iterdir()) == []
+
+
+# --- errors inside the command ----------------------------------------------------------------
+
+
+@pytest.mark.parametrize(("extra", "shown"), [
+    (["--date", "2040"], "2040"),
+    (["--date", "1800"], "1800"),
+    (["--date", "nan"], "nan"),
+    (["--seed", "-1"], "negative"),
+])
+def test_bad_input_inside_the_command(tmp_path, capsys, extra, shown):
+    out = tmp_path / "bad"
+    assert simulate_into(out, *extra) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("projmag simulate: error: ")
+    assert err.count("\n") == 1
+    assert shown in err
+    assert "Traceback" not in err
+    assert not out.exists()
+
+
+def test_bad_input_leaves_existing_outputs_alone(run_copy, capsys):
+    before = contents(run_copy)
+    assert simulate_into(run_copy, "--force", "--date", "2040") == 2
+    assert "2040" in capsys.readouterr().err
+    assert contents(run_copy) == before
+
+
+def test_debug_reraises_bad_input(tmp_path):
+    with pytest.raises(ValueError, match="2040"):
+        cli.main(["--debug", "simulate", "--out", str(tmp_path / "d"), "--date", "2040"])
+    assert not (tmp_path / "d").exists()
+
+
+def test_internal_error_exits_1(tmp_path, capsys, monkeypatch):
+    def broken(config, seed):
+        raise RuntimeError("simulator exploded")
+
+    monkeypatch.setattr(simulate, "experiment", broken)
+    assert simulate_into(tmp_path / "i") == 1
+    err = capsys.readouterr().err
+    assert err == ("projmag simulate: internal error: RuntimeError('simulator exploded') "
+                   "(rerun with --debug)\n")
+    with pytest.raises(RuntimeError, match="simulator exploded"):
+        cli.main(["--debug", "simulate", "--out", str(tmp_path / "i"), "--quiet"])
+
+
+@pytest.mark.xfail(strict=True, raises=AssertionError,
+                   reason="BUG cli._simulate: --out naming an existing regular file fails in "
+                   "mkdir with FileExistsError, reported as an internal error (exit 1), not as "
+                   "bad input (exit 2)")
+def test_out_is_a_file(tmp_path, capsys):
+    target = tmp_path / "afile"
+    target.write_text("x")
+    code = simulate_into(target)
+    err = capsys.readouterr().err
+    assert target.read_text() == "x"
+    assert code == 2, err
+
+
+# --- python -m projmag ------------------------------------------------------------------------
+
+
+def run_module(*args, cwd):
+    return subprocess.run([str(PYTHON if PYTHON.exists() else sys.executable), "-m", "projmag",
+                           *args], capture_output=True, text=True, cwd=cwd, timeout=60)
+
+
+def test_python_m_projmag_version(tmp_path):
+    done = run_module("--version", cwd=tmp_path)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout == f"projmag {__version__}\n"
+
+
+def test_python_m_projmag_bad_input_is_one_line_without_traceback(tmp_path):
+    done = run_module("simulate", "--out", "x", "--date", "2040", cwd=tmp_path)
+    assert done.returncode == 2
+    assert done.stdout == ""
+    assert done.stderr.count("\n") == 1 and "Traceback" not in done.stderr
+    assert done.stderr.startswith("projmag simulate: error: ")
+    assert list(tmp_path.iterdir()) == []
+

@@ -1,0 +1,415 @@
+"""The experiment description (TOML): parsing, checking, loading, writing, $PROJMAG_EXPERIMENT."""
+
+import json
+import math
+import shutil
+import tomllib
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from projmag import cli, experiment, io, simulate
+
+DATA = Path(__file__).resolve().parents[1] / "data"
+SHIPPED_TOML = (DATA / "experiment.toml").read_text(encoding="utf-8")
+
+
+@pytest.fixture
+def folder(tmp_path):
+    """A copy of the shipped data folder."""
+    dest = tmp_path / "exp"
+    shutil.copytree(DATA, dest)
+    return dest
+
+
+def write_toml(folder, text, name="experiment.toml"):
+    path = folder / name
+    path.write_text(text, encoding="utf-8")
+    return path
+
+
+def edited(old, new, text=SHIPPED_TOML):
+    assert old in text, old
+    return text.replace(old, new, 1)
+
+
+def settings_error(path):
+    with pytest.raises(io.InputError) as info:
+        experiment.read_settings(path)
+    message = str(info.value)
+    assert message.startswith(f"{path}: ")
+    return message
+
+
+def merged(settings):
+    """What read_settings returns for ``settings``: every table, defaults filled in."""
+    return {t: {**allowed, **settings.get(t, {})} for t, allowed in experiment.KEYS.items()}
+
+
+# --- the shipped experiment -------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def shipped():
+    return experiment.load(DATA / "experiment.toml")
+
+
+def test_shipped_path_is_the_data_folder():
+    assert experiment.SHIPPED == DATA / "experiment.toml"
+    assert experiment.SHIPPED.is_file()
+
+
+def test_shipped_experiment_loads(shipped):
+    assert shipped.path == DATA / "experiment.toml"
+    assert shipped.reference.total_nT == pytest.approx(50_000, rel=0.01)
+    assert np.linalg.norm(shipped.reference.enu) == pytest.approx(shipped.reference.total_nT)
+    assert shipped.reference.source.startswith("IGRF")
+    assert shipped.reference.decimal_year == 2021.5
+    assert len(shipped.thermal_chamber) == 880
+    assert len(shipped.turntable) == 2880
+    assert shipped.flight is not None and len(shipped.flight) == 10000
+    assert set(io.SCHEMA["turntable"]) <= set(shipped.turntable.columns)
+    assert isinstance(shipped.truth, dict) and "A" in shipped.truth
+    assert shipped.calibration_settings == {"reference_temperature_C": 20.0,
+                                            "temperature_degree": 2, "ellipsoid_method": "paper"}
+
+
+def test_shipped_settings_are_complete():
+    s = experiment.read_settings(DATA / "experiment.toml")
+    assert list(s) == list(experiment.KEYS)
+    for table, allowed in experiment.KEYS.items():
+        assert list(s[table]) == list(allowed), table
+    assert s["site"] == {"lat_deg": 32.07635, "lon_deg": 119.07271, "alt_m": 10.8,
+                         "date": 2021.5}
+    assert s["reference"] == {"field": "igrf", "total_nT": None, "inclination_deg": None,
+                              "declination_deg": None}
+    assert s["files"]["flight"] == "flight.csv"
+
+
+def test_shipped_toml_is_what_the_cli_writes():
+    settings = experiment.simulated_settings(simulate.SimulationConfig(), 2021)
+    assert experiment.to_toml(settings, cli.TOML_HEADER) == SHIPPED_TOML
+
+
+# --- read_settings: every refusal ------------------------------------------------------------
+
+
+def test_missing_file(tmp_path):
+    path = tmp_path / "none.toml"
+    assert "experiment file not found" in settings_error(path)
+    with pytest.raises(io.InputError, match="experiment file not found"):
+        experiment.load(path)
+
+
+def test_invalid_toml(tmp_path):
+    path = write_toml(tmp_path, edited('field = "igrf"', "field = igrf"))
+    message = settings_error(path)
+    assert "not valid TOML" in message
+    assert "line 12" in message
+
+
+def test_duplicate_key_is_invalid_toml(tmp_path):
+    path = write_toml(tmp_path, edited("alt_m = 10.8", "alt_m = 10.8\nalt_m = 11.0"))
+    assert "not valid TOML" in settings_error(path)
+
+
+def test_unknown_table(tmp_path):
+    path = write_toml(tmp_path, SHIPPED_TOML + '\n[sit]\nlat_deg = 1.0\n')
+    message = settings_error(path)
+    assert "unknown table(s) ['sit']" in message
+    assert "allowed: ['site', 'reference', 'files', 'calibration', 'description']" in message
+
+
+def test_top_level_key_is_an_unknown_table(tmp_path):
+    path = write_toml(tmp_path, "seed = 7\n" + SHIPPED_TOML)
+    assert "unknown table(s) ['seed']" in settings_error(path)
+
+
+@pytest.mark.parametrize(("table", "old", "new", "typo"), [
+    ("site", "lat_deg = 32.07635", "lat_dg = 32.07635", "lat_dg"),
+    ("files", 'flight = "flight.csv"', 'fligth = "flight.csv"', "fligth"),
+    ("calibration", "temperature_degree = 2", "temp_degree = 2", "temp_degree"),
+    ("reference", 'field = "igrf"', 'field = "igrf"\ntotal = 1.0', "total"),
+])
+def test_unknown_key(tmp_path, table, old, new, typo):
+    path = write_toml(tmp_path, edited(old, new))
+    message = settings_error(path)
+    assert f"[{table}] has unknown key(s) [{typo!r}]" in message
+    assert f"allowed: {list(experiment.KEYS[table])}" in message
+
+
+@pytest.mark.parametrize("key", ["lat_deg", "lon_deg", "alt_m", "date"])
+def test_missing_site_key(tmp_path, key):
+    line = next(x for x in SHIPPED_TOML.splitlines() if x.startswith(f"{key} ="))
+    path = write_toml(tmp_path, edited(line + "\n", ""))
+    message = settings_error(path)
+    assert f"missing required key(s) ['[site] {key}']" in message
+
+
+def test_missing_tables_list_every_required_key(tmp_path):
+    path = write_toml(tmp_path, '[description]\ntitle = "only a title"\n')
+    message = settings_error(path)
+    for key in ("[site] lat_deg", "[site] lon_deg", "[site] alt_m", "[site] date",
+                "[files] thermal_chamber", "[files] turntable"):
+        assert repr(key) in message
+    assert "[files] flight" not in message  # optional
+    assert "[reference]" not in message  # igrf by default
+
+
+@pytest.mark.parametrize("value", ['"wmm"', '"IGRF"', '"paper_table2"', '""'])
+def test_bad_reference_choice(tmp_path, value):
+    path = write_toml(tmp_path, edited('field = "igrf"', f"field = {value}"))
+    message = settings_error(path)
+    assert f"[reference] field = {tomllib.loads('v=' + value)['v']!r}" in message
+    assert str(experiment.REFERENCE_CHOICES) in message
+
+
+def test_explicit_reference_needs_its_values(tmp_path):
+    path = write_toml(tmp_path, edited('field = "igrf"', 'field = "explicit"'))
+    message = settings_error(path)
+    assert ("missing required key(s) ['[reference] total_nT', '[reference] inclination_deg', "
+            "'[reference] declination_deg']") in message
+
+
+def test_explicit_reference_lists_only_the_missing_values(tmp_path):
+    path = write_toml(tmp_path, edited('field = "igrf"',
+                                       'field = "explicit"\ntotal_nT = 48000.0'))
+    message = settings_error(path)
+    assert "'[reference] inclination_deg', '[reference] declination_deg'" in message
+    assert "total_nT" not in message
+
+
+def test_defaults_are_filled_in(tmp_path):
+    text = "\n".join(x for x in SHIPPED_TOML.splitlines()
+                     if not x.startswith(("flight", "truth")))
+    text = text.split("[calibration]")[0]
+    s = experiment.read_settings(write_toml(tmp_path, text))
+    assert s["calibration"] == experiment.KEYS["calibration"]
+    assert s["description"] == {"title": "", "notes": ""}
+    assert s["files"]["flight"] == "" and s["files"]["truth"] == ""
+
+
+@pytest.mark.xfail(strict=True, raises=TypeError,
+                   reason="BUG experiment.read_settings: a known table given as a "
+                   "value (files = 3) raises TypeError from set(3), not InputError")
+def test_table_given_as_a_value(tmp_path):
+    path = write_toml(tmp_path, "files = 3\n" + SHIPPED_TOML.split("[files]")[0])
+    assert "files" in settings_error(path)
+
+
+# --- reference_for / load ---------------------------------------------------------------------
+
+
+def test_explicit_reference_values(folder):
+    path = write_toml(folder, edited('field = "igrf"', 'field = "explicit"\ntotal_nT = 48000.0\n'
+                                     'inclination_deg = 60.0\ndeclination_deg = -3.5'))
+    ref = experiment.load(path).reference
+    assert ref.total_nT == 48000.0
+    assert ref.inclination_deg == 60.0
+    assert ref.declination_deg == -3.5
+    assert ref.source == "explicit"
+    east, north, up = ref.enu
+    assert np.hypot(east, north) == pytest.approx(48000 * math.cos(math.radians(60)))
+    assert up == pytest.approx(-48000 * math.sin(math.radians(60)))  # down-pointing, north
+    assert math.degrees(math.atan2(east, north)) == pytest.approx(-3.5)
+
+
+def test_paper_table2_reference(folder):
+    path = write_toml(folder, edited('field = "igrf"', 'field = "paper-table2"'))
+    ref = experiment.load(path).reference
+    assert (ref.total_nT, ref.inclination_deg, ref.declination_deg) == \
+        (49511.0, 48.1607, -5.4138)
+    assert simulate.PAPER_TABLE2 == {"total_nT": 49511.0, "inclination_deg": 48.1607,
+                                     "declination_deg": -5.4138}
+
+
+def test_explicit_values_are_ignored_for_igrf(folder):
+    path = write_toml(folder, edited('field = "igrf"', 'field = "igrf"\ntotal_nT = 1.0'))
+    assert experiment.load(path).reference.total_nT == pytest.approx(50_000, rel=0.01)
+
+
+def test_files_are_relative_to_the_experiment_file(folder, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    loaded = experiment.load(Path("exp") / "experiment.toml")
+    assert len(loaded.turntable) == 2880
+
+
+def test_optional_files_may_be_left_out(folder):
+    text = "\n".join(x for x in SHIPPED_TOML.splitlines() if not x.startswith(("flight",
+                                                                                "truth")))
+    (folder / "flight.csv").unlink()
+    (folder / "truth.json").unlink()
+    loaded = experiment.load(write_toml(folder, text))
+    assert loaded.flight is None
+    assert loaded.truth is None
+    assert len(loaded.thermal_chamber) == 880
+
+
+@pytest.mark.parametrize("name", ["thermal_chamber", "turntable", "flight"])
+def test_load_validates_every_record(folder, name):
+    lines = (folder / f"{name}.csv").read_text().splitlines()[:20]
+    assert lines[0].endswith(",mz_nT")
+    lines[5] = ",".join(lines[5].split(",")[:-1] + ["garbage"])
+    (folder / f"{name}.csv").write_text("\n".join(lines) + "\n")
+    with pytest.raises(io.InputError) as info:
+        experiment.load(folder / "experiment.toml")
+    assert str(folder / f"{name}.csv") in str(info.value)
+    assert "column 'mz_nT', line 6: expected a number, found 'garbage'" in str(info.value)
+
+
+@pytest.mark.parametrize("name", ["thermal_chamber", "turntable", "flight"])
+def test_load_names_a_missing_record(folder, name):
+    (folder / f"{name}.csv").unlink()
+    with pytest.raises(io.InputError, match="file not found") as info:
+        experiment.load(folder / "experiment.toml")
+    assert str(folder / f"{name}.csv") in str(info.value)
+
+
+@pytest.mark.xfail(strict=True, raises=FileNotFoundError,
+                   reason="BUG experiment.load: a missing truth file raises "
+                   "FileNotFoundError (not a ValueError) instead of io.InputError naming it")
+def test_load_names_a_missing_truth_file(folder):
+    (folder / "truth.json").unlink()
+    with pytest.raises(io.InputError, match="truth.json"):
+        experiment.load(folder / "experiment.toml")
+
+
+@pytest.mark.xfail(strict=True, raises=json.JSONDecodeError,
+                   reason="BUG experiment.load: a truth file that is not JSON "
+                   "raises json.JSONDecodeError whose message does not name the file")
+def test_load_names_an_invalid_truth_file(folder):
+    (folder / "truth.json").write_text("{not json")
+    with pytest.raises(io.InputError, match="truth.json"):
+        experiment.load(folder / "experiment.toml")
+
+
+@pytest.mark.xfail(strict=True, raises=TypeError,
+                   reason="BUG experiment.read_settings: value types are not "
+                   "checked; a number as a file name makes load raise TypeError (Path / int)")
+def test_file_name_must_be_text(folder):
+    path = write_toml(folder, edited('turntable = "turntable.csv"', "turntable = 3"))
+    with pytest.raises(io.InputError, match=r"\[files\] turntable"):
+        experiment.load(path)
+
+
+@pytest.mark.xfail(strict=True, raises=ValueError,
+                   reason="BUG experiment.load/reference_for: a site or date the "
+                   "reference field refuses raises geomag's ValueError without the file name")
+def test_reference_error_names_the_file(folder):
+    path = write_toml(folder, edited("date = 2021.5", "date = 2040.0"))
+    with pytest.raises(io.InputError, match=r"experiment\.toml.*date"):
+        experiment.load(path)
+
+
+def test_reference_error_is_still_a_value_error(folder):
+    path = write_toml(folder, edited("date = 2021.5", "date = 2040.0"))
+    with pytest.raises(ValueError, match="2040"):
+        experiment.load(path)
+
+
+# --- $PROJMAG_EXPERIMENT ----------------------------------------------------------------------
+
+
+def test_default_path_is_shipped_without_the_variable(monkeypatch):
+    monkeypatch.delenv(experiment.ENV_VAR, raising=False)
+    assert experiment.default_path() == experiment.SHIPPED
+    monkeypatch.setenv(experiment.ENV_VAR, "")
+    assert experiment.default_path() == experiment.SHIPPED
+
+
+def test_environment_variable_is_honoured(folder, monkeypatch):
+    assert experiment.ENV_VAR == "PROJMAG_EXPERIMENT"
+    path = write_toml(folder, edited('field = "igrf"', 'field = "paper-table2"')
+                      .replace("seed 2021", "my own data"), name="mine.toml")
+    monkeypatch.setenv("PROJMAG_EXPERIMENT", str(path))
+    assert experiment.default_path() == path
+    loaded = experiment.load()
+    assert loaded.path == path
+    assert loaded.settings["description"]["title"].endswith("my own data")
+    assert loaded.reference.total_nT == 49511.0
+
+
+def test_environment_variable_pointing_nowhere(tmp_path, monkeypatch):
+    monkeypatch.setenv(experiment.ENV_VAR, str(tmp_path / "missing.toml"))
+    with pytest.raises(io.InputError, match="missing.toml: experiment file not found"):
+        experiment.load()
+
+
+def test_explicit_path_beats_the_variable(tmp_path, monkeypatch):
+    monkeypatch.setenv(experiment.ENV_VAR, str(tmp_path / "missing.toml"))
+    assert experiment.load(DATA / "experiment.toml").path == DATA / "experiment.toml"
+
+
+# --- to_toml / simulated_settings -------------------------------------------------------------
+
+
+@pytest.mark.parametrize(("config", "seed"), [
+    (simulate.SimulationConfig(), 2021),
+    (simulate.SimulationConfig(reference="paper-table2"), 7),
+    (replace(simulate.SimulationConfig(), lat_deg=-33.9, lon_deg=18.4, alt_m=0.0,
+             date=2019.25, T0_C=30.0), 0),
+])
+def test_simulated_settings_round_trip(tmp_path, config, seed):
+    s = experiment.simulated_settings(config, seed)
+    assert s["site"] == {"lat_deg": config.lat_deg, "lon_deg": config.lon_deg,
+                         "alt_m": config.alt_m, "date": config.date}
+    assert s["reference"] == {"field": config.reference}
+    assert s["calibration"]["reference_temperature_C"] == config.T0_C
+    assert f"seed {seed}" in s["description"]["title"]
+    path = write_toml(tmp_path, experiment.to_toml(s, "a header\nover two lines"))
+    assert path.read_text().startswith("# a header\n# over two lines\n\n[site]\n")
+    assert experiment.read_settings(path) == merged(s)
+
+
+def test_to_toml_round_trips_explicit_settings(tmp_path):
+    s = experiment.read_settings(DATA / "experiment.toml")
+    s["reference"].update(field="explicit", total_nT=48000.5, inclination_deg=-60.25,
+                          declination_deg=1e-7)
+    s["calibration"]["temperature_degree"] = 3
+    s["description"]["notes"] = 'quotes " and \\ backslash\ttab\nnew line, café, Ω'
+    text = experiment.to_toml(s)
+    assert not text.startswith("\n") and text.endswith("\n")
+    assert experiment.read_settings(write_toml(tmp_path, text)) == s
+
+
+def test_to_toml_leaves_out_unset_and_unknown_keys():
+    text = experiment.to_toml({"site": {"lat_deg": 1.0, "date": None, "bogus": 3},
+                               "nonsense": {"x": 1}})
+    assert text == "[site]\nlat_deg = 1.0\n"
+
+
+@pytest.mark.parametrize("value", [True, [1, 2], {"a": 1}, (1,)])
+def test_to_toml_refuses_unwritable_values(value):
+    with pytest.raises(ValueError, match="cannot write"):
+        experiment.to_toml({"site": {"lat_deg": value}})
+
+
+TOML_TEXT = st.text(st.characters(max_codepoint=0xFFFF, exclude_categories=("Cs",)),
+                    max_size=40)
+
+
+@settings(max_examples=60, deadline=None, derandomize=True)
+@given(title=TOML_TEXT, notes=TOML_TEXT,
+       lat=st.floats(-90, 90, allow_nan=False), date=st.floats(1900, 2030, allow_nan=False),
+       degree=st.integers(0, 10))
+def test_to_toml_round_trip_property(title, notes, lat, date, degree):
+    s = merged({"site": {"lat_deg": lat, "lon_deg": 0.0, "alt_m": 0.0, "date": date},
+                "files": {"thermal_chamber": "tc.csv", "turntable": "tt.csv"},
+                "calibration": {"temperature_degree": degree},
+                "description": {"title": title, "notes": notes}})
+    raw = tomllib.loads(experiment.to_toml(s, header="generated\nby a test"))
+    assert merged(raw) == s
+
+
+@pytest.mark.xfail(strict=True, raises=io.InputError,
+                   reason="BUG experiment._toml_value: json.dumps escapes "
+                   "characters outside the BMP as UTF-16 surrogate pairs (\\ud83e\\uddf2), "
+                   "which TOML refuses")
+def test_to_toml_round_trips_astral_characters(tmp_path):
+    s = experiment.read_settings(DATA / "experiment.toml")
+    s["description"]["title"] = "projectile magnetometer \U0001F9F2"
+    assert experiment.read_settings(write_toml(tmp_path, experiment.to_toml(s))) == s

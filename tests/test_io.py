@@ -1,0 +1,612 @@
+"""Files: the CSV schema, validated reading (every error path), atomic writing, checksums."""
+
+import hashlib
+import json
+import os
+import random
+import re
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from projmag import io
+
+DATA = Path(__file__).resolve().parents[1] / "data"
+KINDS = ("thermal_chamber", "turntable", "flight")
+
+
+def shipped_lines(kind, rows=50):
+    """Header and the first ``rows`` data lines of a shipped record."""
+    return (DATA / f"{kind}.csv").read_text(encoding="utf-8").splitlines()[: rows + 1]
+
+
+def write_lines(path, lines):
+    path.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    return path
+
+
+def set_cell(lines, data_row, column, value):
+    """Copy of ``lines`` with the cell (data_row, column) replaced by ``value``."""
+    header = lines[0].split(",")
+    out = list(lines)
+    cells = out[data_row + 1].split(",")
+    cells[header.index(column)] = value
+    out[data_row + 1] = ",".join(cells)
+    return out
+
+
+def read_error(path, kind):
+    with pytest.raises(io.InputError) as info:
+        io.read_record(path, kind)
+    message = str(info.value)
+    assert str(path) in message
+    return message
+
+
+def listing(folder):
+    return sorted(p.name for p in Path(folder).iterdir())
+
+
+# --- the schema ------------------------------------------------------------------------------
+
+
+def test_input_error_is_a_value_error():
+    assert issubclass(io.InputError, ValueError)
+
+
+def test_schema_kinds_and_decimals_cover_the_numeric_columns():
+    assert set(io.SCHEMA) == set(KINDS)
+    numeric = {c for cols in io.SCHEMA.values() for c in cols} - io.TEXT_COLUMNS
+    assert numeric <= set(io.DECIMALS)
+    assert io.TEXT_COLUMNS == {"position"}
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_shipped_records_read(kind):
+    df = io.read_record(DATA / f"{kind}.csv", kind)
+    assert len(df) > 0
+    assert set(io.SCHEMA[kind]) <= set(df.columns)
+    for col in io.SCHEMA[kind]:
+        if col not in io.TEXT_COLUMNS:
+            assert df[col].dtype == np.float64, col
+            assert np.isfinite(df[col].to_numpy()).all(), col
+    if "time_s" in df.columns:
+        assert (np.diff(df["time_s"].to_numpy()) > 0).all()
+
+
+# --- read_record: every validation path -------------------------------------------------------
+
+
+def test_unknown_kind_raises_value_error_naming_the_kinds(tmp_path):
+    path = write_lines(tmp_path / "t.csv", shipped_lines("turntable", 3))
+    with pytest.raises(ValueError, match=r"kind: expected one of .*'turntable'.*'flght'"):
+        io.read_record(path, "flght")
+
+
+def test_file_not_found(tmp_path):
+    path = tmp_path / "nowhere" / "turntable.csv"
+    message = read_error(path, "turntable")
+    assert "file not found" in message
+
+
+def test_a_folder_is_not_a_file(tmp_path):
+    message = read_error(tmp_path, "turntable")
+    assert "file not found" in message
+
+
+@pytest.mark.parametrize("content", [b"", b"\n", b"\n\n\n"])
+def test_empty_file(tmp_path, content):
+    path = tmp_path / "turntable.csv"
+    path.write_bytes(content)
+    message = read_error(path, "turntable")
+    assert "empty" in message
+    assert "expected a header and rows" in message
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_header_only_has_no_rows(tmp_path, kind):
+    path = write_lines(tmp_path / f"{kind}.csv", shipped_lines(kind, 0))
+    message = read_error(path, kind)
+    assert "no data rows" in message
+
+
+def test_missing_column_lists_missing_and_required(tmp_path):
+    frame = pd.read_csv(DATA / "turntable.csv", nrows=10).drop(columns=["mx_nT", "time_s"])
+    path = tmp_path / "turntable.csv"
+    frame.to_csv(path, index=False)
+    message = read_error(path, "turntable")
+    assert "missing column(s) ['time_s', 'mx_nT']" in message
+    assert f"needs {io.SCHEMA['turntable']}" in message
+    assert "found ['heading'," in message
+
+
+def test_thermal_chamber_without_position(tmp_path):
+    frame = pd.read_csv(DATA / "thermal_chamber.csv", nrows=10).drop(columns=["position"])
+    path = tmp_path / "thermal_chamber.csv"
+    frame.to_csv(path, index=False)
+    message = read_error(path, "thermal_chamber")
+    assert "missing column(s) ['position']" in message
+    assert "a thermal_chamber record needs" in message
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_a_record_of_another_kind_is_refused(tmp_path, kind):
+    other = "thermal_chamber" if kind != "thermal_chamber" else "turntable"
+    path = write_lines(tmp_path / "x.csv", shipped_lines(other, 5))
+    message = read_error(path, kind)
+    assert "missing column(s)" in message
+
+
+@pytest.mark.parametrize("column", ["time_s", "temperature_C", "roll_deg", "mx_nT", "mz_nT"])
+@pytest.mark.parametrize("value", ["abc", "1.2.3", "12nT", "--5", "0x1F"])
+def test_non_numeric_cell_names_column_line_and_value(tmp_path, column, value):
+    path = write_lines(tmp_path / "turntable.csv",
+                       set_cell(shipped_lines("turntable", 20), 7, column, value))
+    message = read_error(path, "turntable")
+    # data row 7 is CSV line 9 (line 1 is the header)
+    assert f"column {column!r}, line 9: expected a number, found {value!r}" in message
+
+
+def test_non_numeric_reports_the_first_bad_line(tmp_path):
+    lines = set_cell(shipped_lines("flight", 20), 12, "my_nT", "x")
+    lines = set_cell(lines, 4, "my_nT", "y")
+    path = write_lines(tmp_path / "flight.csv", lines)
+    assert "column 'my_nT', line 6: expected a number, found 'y'" in read_error(path, "flight")
+
+
+@pytest.mark.parametrize(("value", "shown"), [("nan", "nan"), ("NaN", "nan"), ("", "nan"),
+                                              ("NA", "nan"), ("inf", "inf"), ("-inf", "-inf"),
+                                              ("1e400", "inf")])
+def test_non_finite_cell(tmp_path, value, shown):
+    path = write_lines(tmp_path / "turntable.csv",
+                       set_cell(shipped_lines("turntable", 20), 3, "my_nT", value))
+    message = read_error(path, "turntable")
+    assert "column 'my_nT', line 5: expected a finite number, found " in message
+    assert message.endswith(f"{shown})") or message.endswith(f"{shown!r}") or \
+        message.endswith(shown), message
+
+
+@pytest.mark.xfail(strict=True, raises=AssertionError,
+                   reason="BUG io.read_record: a non-finite cell is shown as "
+                   "np.float64(inf) / np.float64(nan) (numpy 2 repr), not as the text in the file")
+@pytest.mark.parametrize("value", ["inf", ""])
+def test_non_finite_cell_is_quoted_as_written(tmp_path, value):
+    path = write_lines(tmp_path / "turntable.csv",
+                       set_cell(shipped_lines("turntable", 20), 3, "my_nT", value))
+    message = read_error(path, "turntable")
+    assert "np.float64" not in message
+    assert message.endswith(f"found {value!r}"), message
+
+
+def test_non_finite_in_a_mixed_text_column(tmp_path):
+    # one garbage cell later makes the column text: "inf" must still be caught on its own line
+    lines = set_cell(shipped_lines("turntable", 20), 2, "mx_nT", "inf")
+    path = write_lines(tmp_path / "turntable.csv", set_cell(lines, 9, "mx_nT", "oops"))
+    message = read_error(path, "turntable")
+    assert "column 'mx_nT', line 11: expected a number, found 'oops'" in message
+
+
+def test_non_finite_thermal_chamber(tmp_path):
+    lines = set_cell(shipped_lines("thermal_chamber", 10), 0, "temperature_C", "nan")
+    path = write_lines(tmp_path / "thermal_chamber.csv", lines)
+    message = read_error(path, "thermal_chamber")
+    assert "column 'temperature_C', line 2: expected a finite number" in message
+
+
+@pytest.mark.parametrize("kind", ["turntable", "flight"])
+@pytest.mark.parametrize("delta", [0.0, -0.01])
+def test_time_must_increase(tmp_path, kind, delta):
+    lines = shipped_lines(kind, 20)
+    previous = float(lines[6].split(",")[0])
+    path = write_lines(tmp_path / f"{kind}.csv",
+                       set_cell(lines, 6, "time_s", f"{previous + delta:.5f}"))
+    message = read_error(path, kind)
+    # data row 6 (line 8) does not follow data row 5 (line 7)
+    assert "column 'time_s', line 8: time must increase" in message
+
+
+def test_time_error_is_the_first_one(tmp_path):
+    lines = shipped_lines("turntable", 20)
+    lines = set_cell(lines, 15, "time_s", "0")
+    lines = set_cell(lines, 3, "time_s", "0")
+    path = write_lines(tmp_path / "turntable.csv", lines)
+    assert "line 5: time must increase" in read_error(path, "turntable")
+
+
+def test_thermal_chamber_has_no_time(tmp_path):
+    # repeated readings at one position are legitimate: no time column, no ordering check
+    df = io.read_record(DATA / "thermal_chamber.csv", "thermal_chamber")
+    assert "time_s" not in df.columns
+    assert df["position"].duplicated().any()
+
+
+def test_invalid_utf8_is_an_input_error(tmp_path):
+    path = tmp_path / "turntable.csv"
+    data = "\n".join(shipped_lines("turntable", 10)).encode() + b"\n"
+    path.write_bytes(data.replace(b"11803.500", b"\xff\xfe\xfa", 1))
+    message = read_error(path, "turntable")
+    assert "not a readable CSV file" in message or "expected a number" in message
+
+
+def test_ragged_rows_are_an_input_error(tmp_path):
+    lines = shipped_lines("turntable", 10)
+    lines[4] += ",1,2,3"
+    path = write_lines(tmp_path / "turntable.csv", lines)
+    assert "not a readable CSV file" in read_error(path, "turntable")
+
+
+@pytest.mark.xfail(strict=True, raises=pytest.fail.Exception,
+                   reason="BUG io.read_record: a header with fewer names than the "
+                   "rows have fields makes pandas use the first column as the index, silently "
+                   "shifting every column left of the deleted name")
+def test_header_shorter_than_rows_is_refused(tmp_path):
+    lines = shipped_lines("thermal_chamber", 10)
+    lines[0] = lines[0].replace("yaw_deg,", "")  # not a required column of the chamber
+    path = write_lines(tmp_path / "thermal_chamber.csv", lines)
+    read_error(path, "thermal_chamber")
+
+
+@pytest.mark.xfail(strict=True, raises=AssertionError,
+                   reason="BUG io.read_record: blank lines are skipped by pandas, "
+                   "so the reported line number is off by the number of blank lines before it")
+def test_line_numbers_count_blank_lines(tmp_path):
+    lines = shipped_lines("turntable", 10)
+    lines.insert(3, "")
+    lines = set_cell(lines, 5, "mx_nT", "abc")  # list index 6 = CSV line 7
+    path = write_lines(tmp_path / "turntable.csv", lines)
+    message = read_error(path, "turntable")
+    assert "line 7:" in message
+
+
+@pytest.mark.xfail(strict=True, raises=pytest.fail.Exception,
+                   reason="BUG io.read_record: an empty text cell (position) is "
+                   "accepted as NaN, not reported")
+def test_empty_position_is_refused(tmp_path):
+    lines = shipped_lines("thermal_chamber", 10)
+    lines[3] = "," + lines[3].split(",", 1)[1]
+    path = write_lines(tmp_path / "thermal_chamber.csv", lines)
+    message = read_error(path, "thermal_chamber")
+    assert "column 'position', line 4" in message
+
+
+def test_extra_columns_are_kept(tmp_path):
+    lines = shipped_lines("turntable", 5)
+    lines = [lines[0] + ",note,gain"] + [f"{line},run {i},{i}" for i, line in
+                                          enumerate(lines[1:])]
+    path = write_lines(tmp_path / "turntable.csv", lines)
+    df = io.read_record(path, "turntable")
+    assert list(df.columns) == lines[0].split(",")
+    assert df["note"].tolist() == [f"run {i}" for i in range(5)]
+    assert df["gain"].tolist() == [0, 1, 2, 3, 4]
+    assert df["heading"].tolist() == [0] * 5
+
+
+def test_extra_columns_are_not_validated(tmp_path):
+    lines = shipped_lines("turntable", 5)
+    lines = [lines[0] + ",comment"] + [line + ",nan" for line in lines[1:]]
+    path = write_lines(tmp_path / "turntable.csv", lines)
+    assert io.read_record(path, "turntable")["comment"].isna().all()
+
+
+def test_position_is_kept_as_text(tmp_path):
+    lines = ["position,temperature_C,mx_nT,my_nT,mz_nT",
+             "001,20,1,2,3", "1e3,20,1,2,3", "nan_pos,20,1,2,3", "x_090,20.5,1,2,3"]
+    path = write_lines(tmp_path / "tc.csv", lines)
+    df = io.read_record(path, "thermal_chamber")
+    assert df["position"].tolist() == ["001", "1e3", "nan_pos", "x_090"]
+    assert all(isinstance(v, str) for v in df["position"])
+    assert df["temperature_C"].tolist() == [20.0, 20.0, 20.0, 20.5]
+    assert df["mx_nT"].dtype == np.float64
+
+
+def test_numbers_with_exponents_and_integers_are_floats(tmp_path):
+    lines = set_cell(shipped_lines("turntable", 5), 1, "mx_nT", "1.25e4")
+    lines = set_cell(lines, 2, "mx_nT", "-7")
+    path = write_lines(tmp_path / "turntable.csv", lines)
+    df = io.read_record(path, "turntable")
+    assert df["mx_nT"].iloc[1] == 12500.0
+    assert df["mx_nT"].iloc[2] == -7.0
+    assert df["mx_nT"].dtype == np.float64
+
+
+def test_path_may_be_a_string(tmp_path):
+    path = write_lines(tmp_path / "flight.csv", shipped_lines("flight", 5))
+    assert len(io.read_record(str(path), "flight")) == 5
+
+
+# --- fuzz: a corrupted record is always an InputError naming the file -------------------------
+
+CORRUPTIONS = ("drop_header_name", "drop_column", "garbage", "non_finite", "shuffle_time",
+               "truncate", "empty", "bad_bytes")
+GARBAGE = ("abc", "1.2.3", "12nT", "--5", "x", "1e", "#", "0,5x", '"', "@", "inf nT", "TRUE")
+
+
+def corrupt(lines, kind, how, rng):
+    """Corrupted bytes of a record (header + rows as lines) that read_record must refuse."""
+    header = lines[0].split(",")
+    numeric = [c for c in io.SCHEMA[kind] if c not in io.TEXT_COLUMNS]
+    rows = len(lines) - 1
+    lines = list(lines)
+    if how == "drop_header_name":  # only where no silent shift can happen (see the xfail above)
+        header.remove(rng.choice(header))
+        lines[0] = ",".join(header)
+    elif how == "drop_column":
+        i = header.index(rng.choice(io.SCHEMA[kind]))
+        lines = [",".join(c for j, c in enumerate(line.split(",")) if j != i) for line in lines]
+    elif how == "garbage":
+        lines = set_cell(lines, rng.randrange(rows), rng.choice(numeric), rng.choice(GARBAGE))
+    elif how == "non_finite":
+        lines = set_cell(lines, rng.randrange(rows), rng.choice(numeric),
+                         rng.choice(["nan", "NaN", "inf", "-inf", "", "NA", "null"]))
+    elif how == "shuffle_time":
+        body = lines[1:]
+        while body == lines[1:]:
+            rng.shuffle(body)
+        lines = lines[:1] + body
+    elif how == "truncate":
+        text = "\n".join(lines)
+        cut_line = rng.randrange(1, rows + 1)
+        start = sum(len(line) + 1 for line in lines[:cut_line])
+        last_comma = start + lines[cut_line].rfind(",")
+        return text[: rng.randint(start + 1, last_comma)].encode()
+    elif how == "empty":
+        return rng.choice([b"", b"\n", b"\r\n", b"\n\n"])
+    elif how == "bad_bytes":
+        text = ("\n".join(lines) + "\n").encode()
+        cut = rng.randrange(len(lines[0]) + 1, len(text) - 1)
+        return text[:cut] + b"\xff\xfe" + text[cut:]
+    return ("\n".join(lines) + "\n").encode()
+
+
+@pytest.mark.parametrize("case", range(64))
+def test_fuzz_corrupted_records_raise_input_error(tmp_path, case):
+    rng = random.Random(1000 + case)
+    how = CORRUPTIONS[case % len(CORRUPTIONS)]
+    kind = "turntable" if how in ("drop_header_name", "shuffle_time") or case % 2 else \
+        rng.choice(["thermal_chamber", "flight"])
+    path = tmp_path / f"{kind}.csv"
+    path.write_bytes(corrupt(shipped_lines(kind, 50), kind, how, rng))
+    with pytest.raises(io.InputError) as info:
+        io.read_record(path, kind)
+    assert isinstance(info.value, ValueError)
+    assert str(path) in str(info.value)
+    assert str(info.value).startswith(f"{path}: ")
+
+
+def test_fuzz_covers_every_corruption():
+    assert {CORRUPTIONS[case % len(CORRUPTIONS)] for case in range(64)} == set(CORRUPTIONS)
+
+
+def test_uncorrupted_fuzz_input_reads():
+    # the fuzz starts from readable files: a failure above is due to the corruption
+    for kind in KINDS:
+        lines = shipped_lines(kind, 50)
+        assert len(io.read_record(DATA / f"{kind}.csv", kind)) >= len(lines) - 1
+
+
+# --- writing ----------------------------------------------------------------------------------
+
+
+def sample_frame():
+    return pd.DataFrame({
+        "time_s": [0.0, 1 / 3, 2.5e-7, 12345.678901234],
+        "heading": [0, 45, 90, 135],
+        "temperature_C": [-40.0, 20.123456, 0.00005, 99.99999],
+        "yaw_deg": [0.0, 359.9999999, -1e-9, 180.5],
+        "pitch_deg": [0.1, -0.2, 0.3, -89.9999994],
+        "roll_deg": [1.0, 2.0, 3.0, 4.0],
+        "mx_nT": [1e5, -1e-4, 12345.6785, -0.0],
+        "my_nT": [1.0, 2.0, 3.0, 4.0],
+        "mz_nT": [-50000.0, 50000.0, 0.0005, 7.0],
+        "position": ["a", "b", "c", "d"],
+    })
+
+
+def test_write_record_fixed_decimals(tmp_path):
+    path = tmp_path / "r.csv"
+    io.write_record(sample_frame(), path)
+    lines = path.read_text().splitlines()
+    header = lines[0].split(",")
+    assert header == list(sample_frame().columns)
+    assert len(lines) == 5
+    for line in lines[1:]:
+        for col, cell in zip(header, line.split(","), strict=True):
+            if col in io.DECIMALS:
+                whole, _, frac = cell.partition(".")
+                assert len(frac) == io.DECIMALS[col], (col, cell)
+                assert re.fullmatch(r"-?\d+", whole), (col, cell)
+    rows = [line.split(",") for line in lines[1:]]
+    assert [r[0] for r in rows] == ["0.00000", "0.33333", "0.00000", "12345.67890"]
+    assert [r[1] for r in rows] == ["0", "45", "90", "135"]  # not in DECIMALS: as is
+    assert [r[6] for r in rows] == ["100000.000", "-0.000", "12345.678", "-0.000"]
+    assert [r[9] for r in rows] == ["a", "b", "c", "d"]
+
+
+def test_write_record_does_not_change_its_input(tmp_path):
+    df = sample_frame()
+    before = df.copy()
+    io.write_record(df, tmp_path / "r.csv")
+    pd.testing.assert_frame_equal(df, before)
+
+
+def test_write_record_is_byte_identical_on_rerun(tmp_path):
+    df = sample_frame()
+    io.write_record(df, tmp_path / "a.csv")
+    io.write_record(df, tmp_path / "b.csv")
+    io.write_record(df, tmp_path / "a.csv")  # overwrite in place
+    assert (tmp_path / "a.csv").read_bytes() == (tmp_path / "b.csv").read_bytes()
+    assert b"\r" not in (tmp_path / "a.csv").read_bytes()
+    assert (tmp_path / "a.csv").read_bytes().endswith(b"\n")
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_read_then_write_reproduces_the_shipped_file(tmp_path, kind):
+    df = io.read_record(DATA / f"{kind}.csv", kind)
+    io.write_record(df, tmp_path / f"{kind}.csv")
+    assert (tmp_path / f"{kind}.csv").read_bytes() == (DATA / f"{kind}.csv").read_bytes()
+
+
+def test_write_record_rereads(tmp_path):
+    df = sample_frame()
+    df["time_s"] = [0.0, 0.5, 1.0, 1.5]
+    io.write_record(df, tmp_path / "r.csv")
+    back = io.read_record(tmp_path / "r.csv", "turntable")
+    np.testing.assert_allclose(back["mz_nT"], df["mz_nT"], atol=5e-4)
+    np.testing.assert_allclose(back["yaw_deg"], df["yaw_deg"], atol=5e-7)
+
+
+def test_write_json_sorted_indented_newline(tmp_path):
+    obj = {"b": [1, 2.5], "a": {"z": None, "y": "text"}}
+    path = tmp_path / "t.json"
+    io.write_json(obj, path)
+    text = path.read_text()
+    assert text == json.dumps(obj, indent=2, sort_keys=True) + "\n"
+    assert text.index('"a"') < text.index('"b"')
+    assert json.loads(text) == obj
+    first = path.read_bytes()
+    io.write_json(dict(reversed(list(obj.items()))), path)
+    assert path.read_bytes() == first
+
+
+def test_write_text_exact_and_creates_folders(tmp_path):
+    path = tmp_path / "deep" / "er" / "notes.txt"
+    io.write_text("line one\nline two é\n", path)
+    assert path.read_bytes() == "line one\nline two é\n".encode()
+    io.write_text("line one\nline two é\n", path)
+    assert path.read_bytes() == "line one\nline two é\n".encode()
+    assert listing(path.parent) == ["notes.txt"]
+
+
+WRITERS = {
+    "record": lambda p: io.write_record(sample_frame(), p),
+    "json": lambda p: io.write_json({"a": 1}, p),
+    "text": lambda p: io.write_text("hello\n", p),
+}
+
+
+@pytest.mark.parametrize("writer", WRITERS)
+def test_written_files_are_mode_0644_even_under_a_strict_umask(tmp_path, writer):
+    path = tmp_path / "out"
+    old = os.umask(0o077)
+    try:
+        WRITERS[writer](path)
+    finally:
+        os.umask(old)
+    assert os.stat(path).st_mode & 0o777 == 0o644
+
+
+@pytest.mark.parametrize("writer", WRITERS)
+def test_overwriting_resets_the_mode(tmp_path, writer):
+    path = tmp_path / "out"
+    path.write_text("old")
+    os.chmod(path, 0o600)
+    WRITERS[writer](path)
+    assert os.stat(path).st_mode & 0o777 == 0o644
+    assert path.read_text() != "old"
+
+
+def _fail_midway(exc):
+    def to_csv(self, fh, **kwargs):
+        fh.write("time_s,mx_nT\n0.00000,1.000\n")  # a partial file...
+        fh.flush()
+        raise exc  # ...then the writer dies
+    return to_csv
+
+
+@pytest.mark.parametrize("exc", [RuntimeError("disk on fire"), KeyboardInterrupt()])
+def test_write_record_failure_leaves_no_file(tmp_path, monkeypatch, exc):
+    monkeypatch.setattr(pd.DataFrame, "to_csv", _fail_midway(exc))
+    path = tmp_path / "r.csv"
+    with pytest.raises(type(exc)):
+        io.write_record(sample_frame(), path)
+    assert listing(tmp_path) == []
+
+
+def test_write_record_failure_leaves_an_existing_file_untouched(tmp_path, monkeypatch):
+    path = tmp_path / "r.csv"
+    path.write_bytes(b"previous content\n")
+    os.chmod(path, 0o640)
+    monkeypatch.setattr(pd.DataFrame, "to_csv", _fail_midway(OSError("no space left")))
+    with pytest.raises(OSError, match="no space left"):
+        io.write_record(sample_frame(), path)
+    assert path.read_bytes() == b"previous content\n"
+    assert os.stat(path).st_mode & 0o777 == 0o640
+    assert listing(tmp_path) == ["r.csv"]
+
+
+def test_write_record_with_unformattable_values_writes_nothing(tmp_path):
+    df = sample_frame().astype({"mx_nT": object})
+    df.loc[2, "mx_nT"] = "not a number"
+    path = tmp_path / "r.csv"
+    path.write_bytes(b"keep\n")
+    with pytest.raises(ValueError):
+        io.write_record(df, path)
+    assert path.read_bytes() == b"keep\n"
+    assert listing(tmp_path) == ["r.csv"]
+
+
+def test_write_json_failure_leaves_no_file(tmp_path):
+    path = tmp_path / "t.json"
+    with pytest.raises(TypeError):
+        io.write_json({"a": object()}, path)
+    assert listing(tmp_path) == []
+    path.write_text('{"old": true}\n')
+    with pytest.raises(TypeError):
+        io.write_json({"a": {1, 2}}, path)
+    assert path.read_text() == '{"old": true}\n'
+    assert listing(tmp_path) == ["t.json"]
+
+
+def test_write_text_failure_leaves_no_file(tmp_path):
+    path = tmp_path / "t.txt"
+    with pytest.raises(TypeError):
+        io.write_text(12345, path)
+    assert listing(tmp_path) == []
+    path.write_text("old")
+    with pytest.raises(UnicodeEncodeError):
+        io.write_text("lone surrogate \ud800", path)
+    assert path.read_text() == "old"
+    assert listing(tmp_path) == ["t.txt"]
+
+
+def test_target_never_appears_half_written(tmp_path, monkeypatch):
+    """While the writer runs, the target does not exist yet; only a hidden temporary does."""
+    path = tmp_path / "r.csv"
+    seen = {}
+    original = pd.DataFrame.to_csv
+
+    def spy(self, fh, **kwargs):
+        seen["during"] = listing(tmp_path)
+        return original(self, fh, **kwargs)
+
+    monkeypatch.setattr(pd.DataFrame, "to_csv", spy)
+    io.write_record(sample_frame(), path)
+    assert len(seen["during"]) == 1
+    assert seen["during"][0].startswith(".r.csv.") and seen["during"][0].endswith(".tmp")
+    assert listing(tmp_path) == ["r.csv"]
+
+
+# --- checksums --------------------------------------------------------------------------------
+
+
+def test_sha256_matches_hashlib_across_blocks(tmp_path):
+    data = np.random.default_rng(3).bytes((3 << 20) + 17)  # more than one 1 MiB block
+    path = tmp_path / "blob"
+    path.write_bytes(data)
+    assert io.sha256(path) == hashlib.sha256(data).hexdigest()
+    assert io.sha256(str(path)) == hashlib.sha256(data).hexdigest()
+
+
+@pytest.mark.parametrize("name", ["turntable.csv", "truth.json", "experiment.toml"])
+def test_sha256_of_shipped_files(name):
+    assert io.sha256(DATA / name) == hashlib.sha256((DATA / name).read_bytes()).hexdigest()
+
+
+def test_sha256_of_empty_file_and_change_detection(tmp_path):
+    path = tmp_path / "e"
+    path.write_bytes(b"")
+    assert io.sha256(path) == hashlib.sha256(b"").hexdigest()
+    path.write_bytes(b"x")
+    assert io.sha256(path) != hashlib.sha256(b"").hexdigest()
