@@ -66,6 +66,7 @@ def test_turntable_protocol(shipped):
         assert one["roll_deg"].max() - one["roll_deg"].min() >= 359.0  # a full revolution
     assert np.all(np.diff(rec["temperature_C"]) >= 0)  # warming up
     assert rec["temperature_C"].iloc[0] == pytest.approx(18.0)
+    assert rec["temperature_C"].iloc[-1] > 35.0  # the electronics warm up during the record
     assert np.abs(rec["pitch_deg"]).max() < 1.0  # level within the stated tilt
 
 
@@ -93,7 +94,7 @@ def test_default_errors_match_as_well_as_the_matcher_can():
         return float(np.linalg.norm(np.log(pct[paper.index] / paper)))
 
     start = simulate.with_errors(simulate.SimulationConfig(), **simulate.MATCH_START)
-    _, matched = simulate.match_uncalibrated_errors(start)
+    _, matched = simulate.match_uncalibrated_errors()
     default = simulate.uncalibrated_errors(simulate.SimulationConfig())
     assert misfit(default) <= misfit(matched) + 0.01
     assert misfit(default) < misfit(simulate.uncalibrated_errors(start))

@@ -108,10 +108,10 @@ class SensorErrorParams:
 #: :func:`match_uncalibrated_errors` so the uncalibrated Table 3 errors resemble the paper's
 #: "before" column (see the book, chapter 06, and data/README.md).
 DEFAULT_ERRORS = SensorErrorParams(
-    gains=(0.8, 0.918, 0.848),
-    nonorthogonality_deg=(2.33, -2.99, -0.27),
-    misalignment_deg=(0.1, -0.93, -1.47),
-    offset_nT=(15500.0, -9500.0, 10000.0),
+    gains=(0.8, 0.933, 0.883),
+    nonorthogonality_deg=(-2.82, -3.0, -2.13),
+    misalignment_deg=(1.42, 1.93, -1.52),
+    offset_nT=(15300.0, -9900.0, 10200.0),
     scale_tc_per_C=(-2.7e-3, -2.5e-3, -2.9e-3),
     scale_tc2_per_C2=(4e-6, -3e-6, 5e-6),
     bias_T0_nT=(250.0, -180.0, 320.0),
@@ -150,7 +150,7 @@ class SimulationConfig:
     turntable_temperature_start_C: float = 18.0
     turntable_temperature_end_C: float = 42.0
     turntable_warmup_s: float = 150.0
-    turntable_sample_rate_Hz: float = 50.0
+    turntable_sample_rate_Hz: float = 10.0
     #: standard deviation of the shell's tilt on the turntable (levelling error), degrees
     turntable_tilt_deg: float = 0.2
     # flight-like record
@@ -377,7 +377,8 @@ def uncalibrated_errors(config: SimulationConfig, seed: int = 2021) -> pd.Series
 def match_uncalibrated_errors(config: SimulationConfig | None = None, seed: int = 2021,
                               targets=None) -> tuple[SensorErrorParams, pd.Series]:
     """Choose gains, offsets and axis angles (within datasheet bounds) so the *uncalibrated*
-    errors match ``targets`` (default: the paper's Table 3 "before" column).
+    errors match ``targets`` (default: the paper's Table 3 "before" column), starting from
+    ``config`` (default: :data:`MATCH_START` on the default configuration).
 
     This is how :data:`DEFAULT_ERRORS` was chosen: the five "before" percentages are matched
     in the least-squares sense of log ratios by the twelve fields of :data:`MATCHED_FIELDS`,
@@ -387,7 +388,7 @@ def match_uncalibrated_errors(config: SimulationConfig | None = None, seed: int 
     """
     from scipy.optimize import least_squares
 
-    config = config or SimulationConfig()
+    config = config or with_errors(SimulationConfig(), **MATCH_START)
     targets = pd.Series(targets or PAPER_TABLE3_BEFORE)
     names = list(MATCHED_FIELDS)
     lo = np.concatenate([np.full(3, MATCHED_FIELDS[n][0][0] / _SCALE[n]) for n in names])
