@@ -1,0 +1,87 @@
+"""Smoke tests of projmag.plotting.attitude: each function returns a Figure with labelled axes."""
+
+import matplotlib
+
+matplotlib.use("Agg")
+
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+from matplotlib.figure import Figure  # noqa: E402
+
+from projmag.plotting import BOOK_WIDTH_IN  # noqa: E402
+from projmag.plotting import attitude as pa  # noqa: E402
+
+
+@pytest.fixture(autouse=True)
+def _close_figures():
+    yield
+    plt.close("all")
+
+
+def data_axes(fig):
+    """The axes that hold data (colour bars excluded)."""
+    return [ax for ax in fig.axes if ax.get_label() != "<colorbar>"]
+
+
+def assert_labelled(fig, n_axes):
+    assert isinstance(fig, Figure)
+    assert fig.get_size_inches()[0] == pytest.approx(BOOK_WIDTH_IN)
+    axes = data_axes(fig)
+    assert len(axes) == n_axes
+    for ax in axes:
+        assert ax.get_ylabel()
+    assert axes[-1].get_xlabel()
+    # units in brackets on every label
+    for label in [ax.get_ylabel() for ax in axes] + [axes[-1].get_xlabel()]:
+        assert "(" in label and ")" in label, label
+
+
+def test_igrf_epochs():
+    years = np.linspace(1990.0, 2025.0, 50)
+    search = {"year": years, "total_nT": 49000 + 30 * (years - 1990),
+              "inclination_deg": 47.5 + 0.05 * (years - 1990),
+              "declination_deg": -4.0 - 0.06 * (years - 1990)}
+    printed = {"total_nT": 49511.0, "inclination_deg": 48.1607, "declination_deg": -5.4138}
+    fig = pa.igrf_epochs(search, printed, crossings={"total_nT": [2007.0], "declination_deg": []},
+                         epochs={"experiment": 2021.5})
+    assert_labelled(fig, 3)
+    assert "year" in fig.axes[-1].get_xlabel()
+    # printed value drawn as a horizontal line in each panel
+    for ax, key in zip(fig.axes, ("total_nT", "inclination_deg", "declination_deg"), strict=True):
+        ys = [line.get_ydata()[0] for line in ax.get_lines()]
+        assert printed[key] in ys
+
+
+def test_roll_error_map_with_inf_and_contours():
+    az = np.arange(0.0, 361.0, 10.0)
+    el = np.arange(-10.0, 81.0, 5.0)
+    distance = np.add.outer(np.abs(el - 50.0), np.abs(az - 170.0))
+    gain = np.full(distance.shape, np.inf)
+    np.divide(1.0, distance, out=gain, where=distance > 0)
+    gain += 1.0
+    assert np.isinf(gain).any()  # the singular point itself is infinite
+    fig = pa.roll_error_map(az, el, gain, (170.0, 50.0), cone_gain=1.2,
+                            pitch_gain=gain * 2, pitch_gain_level=3.0)
+    assert_labelled(fig, 1)
+    assert data_axes(fig)[0].get_legend() is not None
+    assert len(fig.axes) == 2  # the colour bar
+    assert fig.axes[1].get_ylabel()
+
+
+def test_pitch_root_choice():
+    pitch = np.linspace(-80, 80, 33)
+    other = 98.0 - pitch
+    fig = pa.pitch_root_choice(pitch, pitch, other, {"default": np.minimum(pitch, other),
+                                                     "hint": pitch}, double_root_deg=49.0)
+    assert_labelled(fig, 1)
+    texts = [t.get_text() for t in fig.axes[0].get_legend().get_texts()]
+    assert "default" in texts and "hint" in texts
+
+
+@pytest.mark.parametrize("heading", [None, np.repeat(np.arange(8), 10)])
+def test_attitude_errors(heading):
+    t = np.arange(80) * 0.02
+    fig = pa.attitude_errors(t, np.sin(t), np.cos(t), heading=heading)
+    assert_labelled(fig, 2)
+    assert len(fig.axes) == (2 if heading is None else 3)
