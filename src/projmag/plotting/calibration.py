@@ -1,0 +1,147 @@
+"""Figures for Sec. 1 of the paper: the error model, the temperature calibration and the
+ellipsoid fit (the book's chapters 01-03, including the recreated Figs. 6 and 7).
+
+Every function takes arrays or fitted objects from :mod:`projmag`, computes nothing that
+the library computes, and returns the :class:`matplotlib.figure.Figure`.
+"""
+
+import matplotlib
+import numpy as np
+from matplotlib.lines import Line2D
+
+from projmag.plotting import new_figure
+
+AXES = ("x", "y", "z")
+AXIS_COLOURS = ("C0", "C1", "C2")
+KILO = 1e3
+
+
+def _magnitude(fields):
+    return np.linalg.norm(np.asarray(fields, dtype=float), axis=-1)
+
+
+def _heading_colours(headings):
+    """Distinct headings (sorted) and one colour for each."""
+    values = np.unique(np.asarray(headings, dtype=float))
+    cmap = matplotlib.colormaps["tab10" if values.size <= 10 else "viridis"]
+    return values, [cmap(i if values.size <= 10 else i / (values.size - 1))
+                    for i in range(values.size)]
+
+
+def error_model_magnitudes(true, raw, raw_at_T0, temperature_C):
+    """Eq. (1)-(3) on a record: (a) |raw| and |m_b| per sample, (b) the temperature part.
+
+    ``true`` is the body field m_b, ``raw`` the reading at the record's temperatures and
+    ``raw_at_T0`` the noise-free reading of the same field at the reference temperature,
+    all (N, 3) nT; panel (b) plots ``|raw| - |raw_at_T0|`` against ``temperature_C`` (N,).
+    """
+    fig, (ax1, ax2) = new_figure(1, 2, height=3.2, width_ratios=(1.6, 1.0))
+    index = np.arange(len(raw))
+    ax1.plot(index, _magnitude(raw), lw=0.9, color="C3", label="raw reading")
+    ax1.plot(index, _magnitude(true), lw=1.2, color="k", ls="--", label="true field $m_b$")
+    ax1.set(xlabel="sample", ylabel="field magnitude (nT)", title="(a) magnitude over the record")
+    ax1.legend(loc="lower right", fontsize="small")
+    ax2.plot(temperature_C, _magnitude(raw) - _magnitude(raw_at_T0), ".", ms=1.5, color="C3")
+    ax2.axhline(0.0, color="k", lw=0.8)
+    ax2.set(xlabel="temperature (°C)", ylabel=r"$|$raw$(T)| - |$raw$(T_0)|$ (nT)",
+            title="(b) temperature part")
+    return fig
+
+
+def temperature_curves(model, truth=None):
+    """Sec. 1.2: per-temperature c_k(T) and h_k(T) - b0_k (points) with the fitted curves.
+
+    ``model`` is a :class:`projmag.temperature.TemperatureModel`; ``truth``, a
+    :class:`projmag.model.SensorErrors`, adds the true scale law c_k(T) (dashed).
+    """
+    fig, (ax_c, ax_h) = new_figure(1, 2, height=3.4)
+    pt = model.per_temperature
+    lo, hi = model.temperature_range
+    grid = np.linspace(lo, hi, 201)
+    scale, bias = model.scale(grid), model.bias(grid) - model.b0
+    for k, colour in enumerate(AXIS_COLOURS):
+        ax_c.plot(pt.temperatures, pt.scale[:, k], "o", ms=4, color=colour)
+        ax_c.plot(grid, scale[:, k], "-", lw=1, color=colour)
+        if truth is not None:
+            ax_c.plot(grid, truth.scale(grid)[:, k], ":", lw=1.6, color="k")
+        ax_h.plot(pt.temperatures, pt.bias[:, k] - model.b0[k], "o", ms=4, color=colour)
+        ax_h.plot(grid, bias[:, k], "-", lw=1, color=colour)
+    for ax in (ax_c, ax_h):
+        ax.axvline(model.T0, color="0.6", lw=0.8, ls="--")
+    ax_c.set(xlabel="temperature (°C)", ylabel="scale $c_k(T)$ (1)", title="(a) scale")
+    ax_h.set(xlabel="temperature (°C)", ylabel="bias $h_k(T) - b_{0,k}$ (nT)", title="(b) bias")
+    handles = [Line2D([], [], color=c, lw=2, label=f"{n} axis")
+               for n, c in zip(AXES, AXIS_COLOURS, strict=True)]
+    handles += [Line2D([], [], color="0.4", marker="o", ls="", label="Eq. (8)/(9)"),
+                Line2D([], [], color="0.4", label="quadratic fit")]
+    if truth is not None:
+        handles.append(Line2D([], [], color="k", ls=":", lw=1.6, label="true $c_k(T)$"))
+    fig.legend(handles=handles, loc="outside lower center", ncol=len(handles), fontsize="small")
+    return fig
+
+
+def field_slices(fields, headings, title, radius=None):
+    """Fig. 6(a)/7(a): the body x-z components of each turntable heading (one colour each).
+
+    ``fields`` (N, 3) nT, ``headings`` (N,) heading of each sample in degrees. ``radius``
+    (nT) draws the circle |m| = radius about the origin, the bound of corrected slices.
+    """
+    fields = np.asarray(fields, dtype=float)
+    headings = np.asarray(headings, dtype=float)
+    fig, ax = new_figure(height=4.4)
+    values, colours = _heading_colours(headings)
+    for value, colour in zip(values, colours, strict=True):
+        sel = headings == value
+        ax.plot(fields[sel, 0], fields[sel, 2], ".", ms=2, color=colour, label=f"{value:g}°")
+    if radius is not None:
+        t = np.linspace(0.0, 2.0 * np.pi, 361)
+        ax.plot(radius * np.cos(t), radius * np.sin(t), "k--", lw=0.8, label="$|m| = F$")
+        ax.plot([0.0], [0.0], "k+", ms=8)
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set(xlabel="$x_b$ component (nT)", ylabel="$z_b$ component (nT)", title=title)
+    ax.legend(title="heading", fontsize="small", loc="center left", bbox_to_anchor=(1.02, 0.5),
+              markerscale=4)
+    return fig
+
+
+def field_components(fields, headings, title):
+    """Fig. 6(b)/7(b): each axis against sample index; dotted lines mark heading changes."""
+    fields = np.asarray(fields, dtype=float)
+    headings = np.asarray(headings, dtype=float)
+    fig, ax = new_figure(height=3.2)
+    index = np.arange(len(fields))
+    for k, (name, colour) in enumerate(zip(AXES, AXIS_COLOURS, strict=True)):
+        ax.plot(index, fields[:, k], lw=0.9, color=colour, label=f"${name}_b$")
+    for change in np.flatnonzero(np.diff(headings) != 0) + 0.5:
+        ax.axvline(change, color="0.7", lw=0.6, ls=":")
+    ax.axhline(0.0, color="k", lw=0.6)
+    ax.set(xlabel="sample", ylabel="field component (nT)", title=title)
+    ax.legend(fontsize="small", loc="center left", bbox_to_anchor=(1.01, 0.5))
+    return fig
+
+
+def ellipsoid_view(fit, samples):
+    """The fitted ellipsoid's outline projected on the three coordinate planes, with samples.
+
+    ``fit`` is a :class:`projmag.ellipsoid.EllipsoidFit` (surface ``|W (y - c)| = F``),
+    ``samples`` (N, 3) nT the readings it was fitted to.
+    """
+    samples = np.asarray(samples, dtype=float)
+    shape = fit.field_magnitude * np.linalg.inv(fit.correction)  # unit sphere -> ellipsoid
+    t = np.linspace(0.0, 2.0 * np.pi, 361)
+    circle = np.stack([np.cos(t), np.sin(t)])
+    fig, axes = new_figure(1, 3, height=3.2)
+    for ax, (i, j) in zip(axes, ((0, 1), (0, 2), (1, 2)), strict=True):
+        sub = shape[[i, j]]
+        outline = np.linalg.cholesky(sub @ sub.T) @ circle
+        ax.plot(samples[:, i] / KILO, samples[:, j] / KILO, ".", ms=1, color="0.55")
+        ax.plot((fit.center[i] + outline[0]) / KILO, (fit.center[j] + outline[1]) / KILO, "C3-",
+                lw=1.2)
+        ax.plot(fit.center[i] / KILO, fit.center[j] / KILO, "C3+", ms=9)
+        ax.set_aspect("equal", adjustable="datalim")
+        ax.set(xlabel=f"${AXES[i]}$ ($10^3$ nT)", ylabel=f"${AXES[j]}$ ($10^3$ nT)")
+    handles = [Line2D([], [], color="0.55", marker=".", ls="", label="samples"),
+               Line2D([], [], color="C3", label="fitted ellipsoid (outline)"),
+               Line2D([], [], color="C3", marker="+", ls="", ms=7, label="centre $H_0$")]
+    fig.legend(handles=handles, loc="outside lower center", ncol=3, fontsize="small")
+    return fig
