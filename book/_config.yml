@@ -87,13 +87,14 @@ sphinx:
   local_extensions:
     offline_mathjax: _ext   # relative to this file: book/_ext/offline_mathjax.py
     dedupe_scripts: _ext    # book/_ext/dedupe_scripts.py (duplicate inline <script> tags)
+    paper_equation_numbers: _ext  # book/_ext/paper_equation_numbers.py: (17) for eq-17
   config:
     # ... and fails the build (not only a warning) when a cell raises.
     nb_execution_raise_on_error: true
     nb_execution_show_tb: true
     nb_merge_streams: true
     # Equations: {math} blocks with :label: are numbered; {eq}`label` gives "(n)".
-    math_numfig: true
+    math_numfig: false      # numbers come from book/_ext/paper_equation_numbers.py
     numfig: true
     math_eqref_format: "({number})"
     myst_heading_anchors: 3

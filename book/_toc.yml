@@ -23,5 +23,16 @@
 
 format: jb-book
 root: book/intro
-chapters:
-  - file: book/bibliography
+parts:
+  - caption: The paper, section by section
+    chapters:
+      - file: notebooks/00_errata
+      - file: notebooks/01_error_model
+      - file: notebooks/02_temperature_calibration
+      - file: notebooks/03_ellipsoid_fit
+      - file: notebooks/04_coordinate_frames
+      - file: notebooks/05_attitude_solution
+      - file: notebooks/06_table3_error_comparison
+  - caption: Reference
+    chapters:
+      - file: book/bibliography
