@@ -21,37 +21,32 @@ def _check_angle(name, value):
     return arr
 
 
-def rot_x(angle):
-    """Passive rotation about x by ``angle`` (rad), Eq. (21); shape (..., 3, 3)."""
+def _passive(angle, axis):
+    """Passive rotation by ``angle`` about coordinate ``axis``: [[c, s], [-s, c]] in the plane."""
     a = _check_angle("angle", angle)
     c, s = np.cos(a), np.sin(a)
-    one, zero = np.ones_like(a), np.zeros_like(a)
-    return np.stack(
-        [np.stack([one, zero, zero], -1), np.stack([zero, c, s], -1), np.stack([zero, -s, c], -1)],
-        -2,
-    )
+    i, j = ((1, 2), (2, 0), (0, 1))[axis]
+    m = np.zeros(a.shape + (3, 3))
+    m[..., axis, axis] = 1.0
+    m[..., i, i] = m[..., j, j] = c
+    m[..., i, j] = s
+    m[..., j, i] = -s
+    return m
+
+
+def rot_x(angle):
+    """Passive rotation about x by ``angle`` (rad), Eq. (21); shape (..., 3, 3)."""
+    return _passive(angle, 0)
 
 
 def rot_y(angle):
     """Passive rotation about y by ``angle`` (rad), Eq. (22); shape (..., 3, 3)."""
-    a = _check_angle("angle", angle)
-    c, s = np.cos(a), np.sin(a)
-    one, zero = np.ones_like(a), np.zeros_like(a)
-    return np.stack(
-        [np.stack([c, zero, -s], -1), np.stack([zero, one, zero], -1), np.stack([s, zero, c], -1)],
-        -2,
-    )
+    return _passive(angle, 1)
 
 
 def rot_z(angle):
     """Passive rotation about z by ``angle`` (rad); Eq. (20) needs ``rot_z(-yaw)``."""
-    a = _check_angle("angle", angle)
-    c, s = np.cos(a), np.sin(a)
-    one, zero = np.ones_like(a), np.zeros_like(a)
-    return np.stack(
-        [np.stack([c, s, zero], -1), np.stack([-s, c, zero], -1), np.stack([zero, zero, one], -1)],
-        -2,
-    )
+    return _passive(angle, 2)
 
 
 def dcm_nav_to_body(yaw, pitch, roll):
