@@ -15,6 +15,7 @@ degrees off. Roll is undefined when the spin axis (body y) is along the field: s
 there are flagged through ``axis_field_angle`` and ``valid``.
 """
 
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -179,8 +180,48 @@ def _broadcast_shape(shape, name, other, other_desc):
         ) from None
 
 
+class SingularGeometryWarning(UserWarning):
+    """Samples near the singular geometry: spin axis within the ``valid`` cone around the
+    field line (roll undefined) or no real pitch root (Eq. 27 clamped)."""
+
+
+def _warn_singular(psi, has_root, finite, min_angle, stacklevel):
+    inside = finite & (psi < min_angle)
+    no_root = finite & ~has_root
+    if inside.any() or no_root.any():
+        warnings.warn(
+            f"{int(inside.sum())} of {psi.size} sample(s) have the spin axis within "
+            f"{np.rad2deg(float(min_angle)):.3g} deg of the field line (roll undefined there) "
+            f"and {int(no_root.sum())} have no real pitch root (Eq. 27 clamped to the double "
+            "root); they are flagged valid = False",
+            SingularGeometryWarning,
+            stacklevel=stacklevel + 1,
+        )
+
+
+def _check_min_angle(min_axis_field_angle):
+    min_angle = np.asarray(min_axis_field_angle, dtype=float)
+    if min_angle.ndim != 0 or not np.isfinite(min_angle) or min_angle < 0:
+        raise ValueError(
+            f"min_axis_field_angle: expected a finite angle >= 0 rad, got {min_axis_field_angle!r}"
+        )
+    return min_angle
+
+
+def _finish(m_body, yaw, m_nav, pitch, has_root, finite, min_angle, warn, stacklevel):
+    roll = roll_from_field(m_body, yaw, pitch, m_nav)
+    psi = _axis_field_angle(yaw, pitch, m_nav)
+    valid = has_root & finite & (psi >= min_angle)
+    if warn:
+        _warn_singular(psi, has_root, finite, min_angle, stacklevel + 1)
+    return AttitudeSolution(
+        pitch=pitch, roll=roll, valid=valid, has_root=has_root & finite, axis_field_angle=psi
+    )
+
+
 def solve_attitude(
-    m_body, yaw, m_nav, pitch_hint=None, min_axis_field_angle=DEFAULT_MIN_AXIS_FIELD_ANGLE
+    m_body, yaw, m_nav, pitch_hint=None, min_axis_field_angle=DEFAULT_MIN_AXIS_FIELD_ANGLE,
+    warn=False,
 ):
     """Pitch and roll from Eq. (27)-(28) for body field ``m_body`` (..., 3) nT, yaw in rad.
 
@@ -188,13 +229,13 @@ def solve_attitude(
     nearest ``pitch_hint`` (wrapped distance) is taken; the default hint 0 gives the root in
     (-pi/2, pi/2] nearest level, which is right while the other root (2 delta - theta) is
     farther from level. A bad sample never raises: it is flagged ``valid = False``.
+    ``warn=True`` (ours; default False, silent as before) also emits a
+    :class:`SingularGeometryWarning` with the number of samples inside the
+    ``min_axis_field_angle`` cone around the field line and without a real pitch root.
+    For a time series, :func:`solve_attitude_series` takes the previous solution as hint.
     """
     m_body, m_nav = _as_vectors("m_body", m_body), _check_nav(m_nav)
-    min_angle = np.asarray(min_axis_field_angle, dtype=float)
-    if min_angle.ndim != 0 or not np.isfinite(min_angle) or min_angle < 0:
-        raise ValueError(
-            f"min_axis_field_angle: expected a finite angle >= 0 rad, got {min_axis_field_angle!r}"
-        )
+    min_angle = _check_min_angle(min_axis_field_angle)
     yaw = np.asarray(yaw, dtype=float)
     hint = np.asarray(0.0 if pitch_hint is None else pitch_hint, dtype=float)
     shape = _broadcast_shape(m_body.shape[:-1], "yaw", yaw.shape, "m_body[..., 0]")
@@ -207,13 +248,139 @@ def solve_attitude(
     plus, minus, has_root = pitch_roots(m_body[..., 1], yaw, m_nav)
     take_plus = np.abs(wrap_pi(plus - hint)) <= np.abs(wrap_pi(minus - hint))
     pitch = np.where(take_plus, plus, minus)
-    roll = roll_from_field(m_body, yaw, pitch, m_nav)
-    psi = _axis_field_angle(yaw, pitch, m_nav)
     finite = np.all(np.isfinite(m_body), axis=-1) & np.isfinite(yaw) & np.isfinite(hint)
-    valid = has_root & finite & (psi >= min_angle)
-    return AttitudeSolution(
-        pitch=pitch, roll=roll, valid=valid, has_root=has_root & finite, axis_field_angle=psi
-    )
+    return _finish(m_body, yaw, m_nav, pitch, has_root, finite, min_angle, warn, 2)
+
+
+PREDICTORS = ("previous", "linear", "printed")
+
+
+def _compose_prefix(maps):
+    """Inclusive prefix composition of per-sample state maps, (N, S) int -> (N, S) int.
+
+    ``maps[k][s]`` is the state at sample k given state s at k - 1; row k of the result is
+    ``maps[k] o maps[k-1] o ... o maps[0]``. Hillis-Steele doubling: log2(N) vectorised
+    passes instead of a Python loop over the samples.
+    """
+    prefix = maps.copy()
+    shift = 1
+    while shift < prefix.shape[0]:
+        prefix[shift:] = np.take_along_axis(prefix[shift:], prefix[:-shift], axis=1)
+        shift *= 2
+    return prefix
+
+
+def _nearest(cand, hint, tie=0):
+    """Index (0 = plus, 1 = minus) of the candidate nearest ``hint``; ties give ``tie``."""
+    d0 = np.abs(wrap_pi(cand[..., 0] - hint))
+    d1 = np.abs(wrap_pi(cand[..., 1] - hint))
+    return np.where(d1 < d0, 1, np.where(d0 < d1, 0, tie)).astype(np.intp)
+
+
+def series_root_choice(plus, minus, pitch0, predictor="previous", rho=None):
+    """Which root of Eq. (27) a sequential rule takes at every sample: (N,) 0 = plus, 1 = minus.
+
+    Sample 0 takes the root nearest ``pitch0`` (``"printed"``: the print's rule with
+    theta = pitch0). Then, with the previous solution(s) as the only information:
+
+    * ``"previous"``: the root nearest theta[k-1];
+    * ``"linear"``: the root nearest the constant-rate prediction
+      theta[k-1] + (theta[k-1] - theta[k-2]) (theta[k-1] at k = 1);
+    * ``"printed"``: Eq. (29)'s rule with theta := theta[k-1]: the "+" root if
+      rho[k] > theta[k-1], else the "-" root (``rho`` from :func:`printed_rho` required).
+
+    A tie (both roots equally near the hint, e.g. both clamped to the double root where noise
+    leaves no real root) keeps the previous root index ("+" at sample 0), so the choice never
+    depends on an arbitrary preference for one root.
+
+    Each rule is a finite-state recursion (the state is the root index of the last one or two
+    samples), so the whole sequence is the prefix composition of per-sample state maps,
+    computed without a Python loop over samples (:func:`_compose_prefix`).
+    """
+    if predictor not in PREDICTORS:
+        raise ValueError(f"predictor: expected one of {PREDICTORS}, got {predictor!r}")
+    cand = np.stack([np.asarray(plus, dtype=float), np.asarray(minus, dtype=float)], -1)
+    if cand.ndim != 2:
+        raise ValueError(f"plus, minus: expected 1-D arrays of equal length, got {cand.shape}")
+    n = cand.shape[0]
+    if n == 0:
+        return np.zeros(0, dtype=np.intp)
+    pitch0 = float(pitch0)
+    if predictor == "printed":
+        if rho is None:
+            raise ValueError("rho: the printed rule needs rho of Eq. (29) (printed_rho)")
+        rho = np.broadcast_to(np.asarray(rho, dtype=float), (n,))
+        first = np.intp(0 if rho[0] > pitch0 else 1)
+        maps = np.empty((n, 2), dtype=np.intp)
+        maps[0] = first
+        # from state s at k-1: theta[k-1] = cand[k-1, s]
+        maps[1:] = np.where(rho[1:, None] > cand[:-1], 0, 1)
+        return _compose_prefix(maps)[:, 0]
+    first = _nearest(cand[0], pitch0)
+    if predictor == "previous":
+        maps = np.empty((n, 2), dtype=np.intp)
+        maps[0] = first
+        maps[1:] = _nearest(cand[1:, None, :], cand[:-1], tie=np.arange(2))
+        return _compose_prefix(maps)[:, 0]
+    # linear: state s = 2 * j[k] + j[k-1]
+    maps = np.empty((n, 4), dtype=np.intp)
+    maps[0] = 2 * first + first
+    if n > 1:
+        j1 = _nearest(cand[1], cand[0, first], tie=first)
+        maps[1] = 2 * j1 + first
+    if n > 2:
+        a = np.array([0, 0, 1, 1])  # j[k-1] for states 0..3
+        b = np.array([0, 1, 0, 1])  # j[k-2]
+        prev = cand[1:-1][:, a]  # (n-2, 4)
+        prev2 = cand[:-2][:, b]
+        hint = prev + wrap_pi(prev - prev2)
+        j = _nearest(cand[2:, None, :], hint, tie=a)
+        maps[2:] = 2 * j + a
+    return _compose_prefix(maps)[:, 0] // 2
+
+
+def solve_attitude_series(
+    m_body, yaw, m_nav, pitch0, predictor="previous",
+    min_axis_field_angle=DEFAULT_MIN_AXIS_FIELD_ANGLE, warn=False,
+):
+    """Pitch and roll along a time series (ours): each sample's root chosen from the last.
+
+    ``m_body`` (N, 3) nT in time order, ``yaw`` (N,) or scalar rad, ``m_nav`` (3,) or
+    (N, 3), ``pitch0`` the prior for the first sample (launch elevation, rad). The root of
+    Eq. (27) is chosen by :func:`series_root_choice` with ``predictor`` ("previous",
+    "linear" or "printed"); roll, ``valid`` and ``warn`` as in :func:`solve_attitude`.
+
+    Where it fails: a wrong ``pitch0`` (on the other side of the double root, Eq. 27's
+    delta) is followed for the whole record; where the trajectory passes the double root,
+    "previous" stays on the mirror root (2 delta - theta) afterwards, and "linear" follows
+    the crossing only while the motion per sample is large against the noise.
+    """
+    m_body, m_nav = _as_vectors("m_body", m_body), _check_nav(m_nav)
+    if m_body.ndim != 2:
+        raise ValueError(f"m_body: expected a time series of shape (N, 3), got {m_body.shape}")
+    n = m_body.shape[0]
+    min_angle = _check_min_angle(min_axis_field_angle)
+    p0 = np.asarray(pitch0, dtype=float)
+    if p0.ndim != 0 or not np.isfinite(p0):
+        raise ValueError(f"pitch0: expected one finite prior pitch (rad), got {pitch0!r}")
+    yaw = np.asarray(yaw, dtype=float)
+    if yaw.ndim > 1 or (yaw.ndim == 1 and yaw.shape[0] != n):
+        raise ValueError(f"yaw: expected a scalar or shape ({n},), got {yaw.shape}")
+    if m_nav.shape not in ((3,), (n, 3)):
+        raise ValueError(f"m_nav: expected shape (3,) or ({n}, 3), got {m_nav.shape}")
+    yaw = np.broadcast_to(yaw, (n,))
+    m_nav = np.broadcast_to(m_nav, (n, 3))
+    plus, minus, has_root = pitch_roots(m_body[:, 1], yaw, m_nav)
+    finite = np.all(np.isfinite(m_body), axis=-1) & np.isfinite(yaw)
+    rho = printed_rho(yaw, m_nav) if predictor == "printed" else None
+    # a non-finite sample carries the last finite sample's roots, so it keeps the state
+    ok = finite & np.isfinite(plus) & np.isfinite(minus)
+    last = np.maximum.accumulate(np.where(ok, np.arange(n), -1)) if n else np.zeros(0, int)
+    fill_p = np.where(last >= 0, plus[np.maximum(last, 0)], float(p0))
+    fill_m = np.where(last >= 0, minus[np.maximum(last, 0)], float(p0))
+    choice = series_root_choice(fill_p, fill_m, p0, predictor=predictor, rho=rho)
+    pitch = np.where(choice == 0, plus, minus)
+    return _finish(m_body, yaw, m_nav, pitch, has_root, finite, min_angle, warn, 2)
 
 
 def roll_error_gain(yaw, pitch, m_nav):

@@ -468,3 +468,100 @@ def printed_eq8_model(model: TemperatureModel, common_scale):
         per_temperature=PerTemperature(pt.temperatures, pt.scale * s, pt.bias),
         anchored=False,
     )
+
+
+# --------------------------------------------------------------------------- model order (ours)
+
+
+@dataclass(frozen=True, eq=False)
+class CrossValidation:
+    """Leave-one-temperature-out errors of :func:`cross_validate`.
+
+    temperatures : (n,) held-out chamber temperatures, degC (every one but T0).
+    degrees : (d,) polynomial degrees compared.
+    errors : (n, d) rms compensation error at each held-out temperature, nT, over every
+        position and axis.
+    per_axis : (n, d, 3) the same per axis, nT.
+    rms : (d,) rms of ``errors`` over the held-out temperatures, nT.
+    best_degree : the lowest degree whose ``rms`` is at most ``tolerance`` times the smallest
+        plus ``atol_nT`` (parsimony: a higher degree must do clearly better).
+    """
+
+    temperatures: np.ndarray
+    degrees: np.ndarray
+    errors: np.ndarray
+    per_axis: np.ndarray
+    rms: np.ndarray
+    best_degree: int
+    anchored: bool
+
+    def table(self):
+        """``errors`` as a DataFrame: rows held-out temperature (degC), columns degree."""
+        return pd.DataFrame(self.errors, index=pd.Index(self.temperatures, name="held_out_C"),
+                            columns=pd.Index(self.degrees, name="degree"))
+
+
+def compensation_errors(model: TemperatureModel, table, T0=None):
+    """Per-temperature compensation error of ``model`` on a protocol ``table``, nT.
+
+    For every chamber temperature T of ``table`` and every position, the mean reading at T
+    is compensated to T0 (:meth:`TemperatureModel.compensate`) and compared with the mean
+    reading at T0 *of the same table and position*: the exact target of the compensation
+    whatever the sensor's b0 (module docstring). Returns ``(temperatures (n,),
+    errors (n, positions, 3))``; the table must contain T0 (default ``model.T0``).
+    Temperatures outside the model's range warn (:class:`TemperatureRangeWarning`).
+    """
+    avg = _average_table(table)
+    T0 = model.T0 if T0 is None else _check_scalar("T0", T0)
+    i0 = _index_of(avg, T0, "T0")
+    t = np.broadcast_to(avg.temperatures[:, None], avg.means.shape[:2])
+    comp = model.compensate(avg.means, t)
+    return avg.temperatures.copy(), comp - avg.means[i0][None]
+
+
+def cross_validate(table, degrees=ALLOWED_DEGREES, T0=REFERENCE_TEMPERATURE_C,
+                   anchor_reference=True, tolerance=1.05, atol_nT=1e-6) -> CrossValidation:
+    """Leave-one-temperature-out cross-validation of the degree of c_k(T), h_k(T) (ours).
+
+    For every chamber temperature T_i other than T0 (which defines b0 and the anchor and so
+    always stays in), :func:`fit_temperature_model` is fitted on the table without T_i for
+    each degree, and its compensation of the held-out readings at T_i is compared with the
+    readings at T0 in the same positions (:func:`compensation_errors`): all 8 positions and
+    3 axes, nT. Holding out the lowest or highest temperature makes that fold an
+    extrapolation by one chamber step. A degree that cannot be fitted on a fold (too few
+    temperatures) raises :class:`CalibrationError`.
+    """
+    T0 = _check_scalar("T0", T0)
+    degs = [int(d) for d in np.atleast_1d(degrees)]
+    bad = [d for d in np.atleast_1d(degrees) if isinstance(d, bool) or d not in ALLOWED_DEGREES]
+    if bad or not degs:
+        raise ValueError(f"degrees: expected values among {ALLOWED_DEGREES}, got {degrees!r}")
+    for name, value in (("tolerance", tolerance), ("atol_nT", atol_nT)):
+        v = _check_scalar(name, value)
+        if v < (1.0 if name == "tolerance" else 0.0):
+            raise ValueError(f"{name}: expected >= {1 if name == 'tolerance' else 0}, got {v}")
+    avg = _average_table(table)
+    i0 = _index_of(avg, T0, "T0")
+    t_rows = pd.to_numeric(table["temperature_C"]).to_numpy(dtype=float)
+    held = [i for i in range(len(avg.temperatures)) if i != i0]
+    if not held:
+        raise CalibrationError("table: only T0 is present; nothing to hold out")
+    per_axis = np.empty((len(held), len(degs), 3))
+    for a, i in enumerate(held):  # loop over folds (temperatures) and degrees only
+        t_out = avg.temperatures[i]
+        train = table[np.abs(t_rows - t_out) > _T_ATOL]
+        for b, d in enumerate(degs):
+            m = fit_temperature_model(train, T0=T0, degree=d, anchor_reference=anchor_reference)
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", TemperatureRangeWarning)
+                comp = m.compensate(avg.means[i], t_out)
+            err = comp - avg.means[i0]
+            per_axis[a, b] = np.sqrt(np.mean(err**2, axis=0))
+    errors = np.sqrt(np.mean(per_axis**2, axis=-1))
+    rms = np.sqrt(np.mean(errors**2, axis=0))
+    limit = float(tolerance) * rms.min() + float(atol_nT)
+    best = min(d for d, r in zip(degs, rms, strict=True) if r <= limit)
+    return CrossValidation(
+        temperatures=avg.temperatures[held], degrees=np.array(degs), errors=errors,
+        per_axis=per_axis, rms=rms, best_degree=int(best), anchored=bool(anchor_reference),
+    )

@@ -1,0 +1,182 @@
+"""Figures for chapter 07b (beyond the paper): alignment, pitch-root rules, sensitivity, and
+temperature model order.
+
+Every function takes plain arrays (degrees, nT, seconds, degC) or small DataFrames, draws one
+figure at book width with :func:`projmag.plotting.new_figure` and returns the ``Figure``;
+nothing is computed here beyond what is needed to draw.
+"""
+
+import textwrap
+
+import numpy as np
+from matplotlib.colors import LogNorm
+
+from projmag.plotting import new_figure
+
+
+def error_bars(errors, xlabel="rms error (deg)"):
+    """Grouped horizontal bars, log scale: ``errors`` a DataFrame, rows = pipelines (top to
+    bottom), columns = quantities (e.g. pitch, roll), values > 0."""
+    rows, cols = list(errors.index), list(errors.columns)
+    fig, ax = new_figure(height=0.45 * len(rows) * max(1, len(cols) / 2) + 1.2)
+    height = 0.8 / len(cols)
+    y = np.arange(len(rows))[::-1]
+    for k, col in enumerate(cols):
+        values = errors[col].to_numpy(dtype=float)
+        ax.barh(y + (k - (len(cols) - 1) / 2) * height, values, height=height, label=str(col),
+                color=f"C{k}")
+        for yy, val in zip(y + (k - (len(cols) - 1) / 2) * height, values, strict=True):
+            ax.annotate(f"{val:.3g}", (val, yy), xytext=(3, 0), textcoords="offset points",
+                        va="center", fontsize=7)
+    ax.set_yticks(y, rows, fontsize=8)
+    ax.set_xscale("log")
+    ax.set_xlabel(xlabel)
+    ax.grid(alpha=0.3, axis="x")
+    ax.legend(fontsize=8, loc="lower right")
+    ax.margins(x=0.15)
+    return fig
+
+
+def error_traces(time_s, traces, ylabel, heading=None):
+    """Error against time, one panel per entry of ``traces`` ({label: values}); optional
+    turntable ``heading`` index shown as alternating background bands."""
+    fig, axes = new_figure(len(traces), 1, height=1.9 * len(traces) + 0.6, sharex=True)
+    axes = np.atleast_1d(axes)
+    time_s = np.asarray(time_s)
+    for ax, (label, values) in zip(axes, traces.items(), strict=True):
+        if heading is not None:
+            heading = np.asarray(heading)
+            for h in np.unique(heading)[::2]:
+                sel = time_s[heading == h]
+                ax.axvspan(sel.min(), sel.max(), color="0.92", linewidth=0)
+        ax.plot(time_s, values, linewidth=0.7)
+        ax.axhline(0.0, color="k", linewidth=0.6)
+        ax.set_title(label, fontsize=9, loc="left")
+        ax.set_ylabel(ylabel)
+        ax.grid(alpha=0.3)
+    axes[-1].set_xlabel("time (s)")
+    return fig
+
+
+def failure_heatmap(fractions, title="fraction of samples on the wrong pitch root"):
+    """Heat map of a DataFrame of fractions in [0, 1]: rows = rules, columns = scenarios."""
+    values = fractions.to_numpy(dtype=float)
+    fig, ax = new_figure(height=0.42 * len(fractions.index) + 1.6)
+    im = ax.imshow(values, cmap="Reds", vmin=0.0, vmax=1.0, aspect="auto")
+    for (i, j), val in np.ndenumerate(values):
+        ax.text(j, i, "n/a" if not np.isfinite(val) else f"{100 * val:.0f} %", ha="center",
+                va="center", fontsize=8, color="white" if val > 0.6 else "black")
+    ax.set_xticks(np.arange(values.shape[1]),
+                  [textwrap.fill(str(c), 18) for c in fractions.columns], fontsize=8)
+    ax.set_yticks(np.arange(values.shape[0]), list(fractions.index), fontsize=8)
+    fig.colorbar(im, ax=ax, label=title, shrink=0.9)
+    return fig
+
+
+def pitch_traces(time_s, truth_deg, solved, merge_deg=None, title=None):
+    """Solved pitch of several rules ({label: deg}) against time with the true pitch and the
+    elevation where the two roots of Eq. (27) merge (dotted)."""
+    labels = list(solved)
+    fig, axes = new_figure(len(labels), 1, height=1.45 * len(labels) + 0.8, sharex=True,
+                           sharey=True)
+    axes = np.atleast_1d(axes)
+    for ax, label in zip(axes, labels, strict=True):
+        ax.plot(time_s, truth_deg, color="0.5", linewidth=3, label="true pitch")
+        ax.plot(time_s, solved[label], color="C3", linewidth=0.8, label="solved")
+        if merge_deg is not None:
+            ax.axhline(merge_deg, color="k", linestyle=":", linewidth=1.0, label="double root")
+        ax.set_title(label, fontsize=9, loc="left")
+        ax.set_ylabel("pitch (deg)")
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=7, loc="upper right", ncol=3)
+    if title:
+        fig.suptitle(title, fontsize=10)
+    axes[-1].set_xlabel("time (s)")
+    return fig
+
+
+def sensitivity(panels):
+    """Side-by-side line plots. ``panels``: list of dicts with ``x``, ``curves`` ({label: y}),
+    optional ``predicted`` ({label: y}, dashed), ``xlabel``, ``ylabel``, ``log`` (bool)."""
+    fig, axes = new_figure(1, len(panels), height=3.4)
+    axes = np.atleast_1d(axes)
+    for ax, panel in zip(axes, panels, strict=True):
+        for k, (label, y) in enumerate(panel["curves"].items()):
+            ax.plot(panel["x"], y, marker="o", markersize=3, color=f"C{k}", label=label)
+        for k, (label, y) in enumerate(panel.get("predicted", {}).items()):
+            ax.plot(panel["x"], y, linestyle="--", color=f"C{k}", linewidth=1.0, label=label)
+        if panel.get("log"):
+            ax.set_xscale("log")
+            ax.set_yscale("log")
+        ax.set_xlabel(panel["xlabel"])
+        ax.set_ylabel(panel["ylabel"])
+        ax.grid(alpha=0.3, which="both")
+        ax.legend(fontsize=7)
+    return fig
+
+
+def expected_roll_error_map(azimuth_deg, elevation_deg, roll_error_deg, singular_deg,
+                            cone_deg, psi_deg, pitch_gain=None, pitch_gain_level=None,
+                            tracks=None, sigma_label=""):
+    """Expected roll error (deg, log colour) over launch azimuth and elevation.
+
+    ``roll_error_deg``: (len(elevation), len(azimuth)). ``psi_deg``: the axis-field angle on
+    the same grid, contoured at ``cone_deg`` (the ``valid`` cone, white) and 2x, 4x it.
+    ``singular_deg``: (azimuth, elevation) of the spin axis along the field line.
+    ``pitch_gain`` with ``pitch_gain_level``: the pitch-error gain on the same grid, dashed
+    contour at that level (the two pitch roots merge inside it).
+    ``tracks``: {label: (azimuth_deg, elevation_deg)} trajectories drawn on top.
+    """
+    fig, ax = new_figure(height=4.2)
+    err = np.asarray(roll_error_deg, dtype=float)
+    finite = err[np.isfinite(err)]
+    shown = np.where(np.isfinite(err), err, finite.max())
+    mesh = ax.pcolormesh(azimuth_deg, elevation_deg, shown, shading="auto", cmap="viridis",
+                         norm=LogNorm(vmin=finite.min(), vmax=finite.max()))
+    fig.colorbar(mesh, ax=ax, label=f"expected roll error (deg){sigma_label}")
+    handles = []
+    cs = ax.contour(azimuth_deg, elevation_deg, psi_deg, levels=[cone_deg], colors="white",
+                    linewidths=1.4)
+    handles.append((cs.legend_elements()[0][0], f"ψ = {cone_deg:g}°: valid = False inside"))
+    cs2 = ax.contour(azimuth_deg, elevation_deg, psi_deg, levels=[2 * cone_deg, 4 * cone_deg],
+                     colors="white", linewidths=0.8, linestyles="--")
+    ax.clabel(cs2, fmt=lambda v: f"ψ={v:g}°", fontsize=7)
+    if pitch_gain is not None and pitch_gain_level is not None:
+        pg = np.where(np.isfinite(pitch_gain), pitch_gain, 1e12)
+        cs3 = ax.contour(azimuth_deg, elevation_deg, pg, levels=[pitch_gain_level], colors="C1",
+                         linestyles="--", linewidths=1.2)
+        handles.append((cs3.legend_elements()[0][0],
+                        f"pitch gain = {pitch_gain_level:g} (pitch roots merge)"))
+    for k, (label, (az, el)) in enumerate((tracks or {}).items()):
+        (line,) = ax.plot(az, el, color=f"C{k + 3}", linewidth=2.5)
+        handles.append((line, label))
+    (marker,) = ax.plot(*singular_deg, marker="x", color="red", markersize=9, linestyle="none",
+                        markeredgewidth=2)
+    handles.append((marker, "spin axis along the field line"))
+    ax.legend([h for h, _ in handles], [t for _, t in handles], loc="upper left", fontsize=7,
+              framealpha=0.85, facecolor="0.3", labelcolor="white", edgecolor="0.3")
+    ax.set_xlabel("launch azimuth, clockwise from north (deg)")
+    ax.set_ylabel("elevation (deg)")
+    ax.set_xticks(np.arange(0, 361, 45))
+    ax.set_xlim(0, 360)
+    ax.set_ylim(min(elevation_deg), max(elevation_deg))
+    return fig
+
+
+def temperature_order(temperatures_C, errors_nT, degrees, calibrated_range=None,
+                      xlabel="temperature (°C)", ylabel="compensation error (nT, rms)"):
+    """Compensation error against temperature, one line per degree, log y; the calibrated
+    chamber range (lo, hi) shaded when given."""
+    fig, ax = new_figure(height=3.4)
+    errors_nT = np.asarray(errors_nT, dtype=float)
+    if calibrated_range is not None:
+        ax.axvspan(*calibrated_range, color="0.92", label="calibrated range")
+    for k, d in enumerate(degrees):
+        ax.plot(temperatures_C, errors_nT[:, k], marker="o", markersize=3, color=f"C{k}",
+                label=f"degree {d}")
+    ax.set_yscale("log")
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize=8)
+    return fig
