@@ -239,10 +239,6 @@ def test_internal_error_exits_1(tmp_path, capsys, monkeypatch):
         cli.main(["--debug", "simulate", "--out", str(tmp_path / "i"), "--quiet"])
 
 
-@pytest.mark.xfail(strict=True, raises=AssertionError,
-                   reason="BUG cli._simulate: --out naming an existing regular file fails in "
-                   "mkdir with FileExistsError, reported as an internal error (exit 1), not as "
-                   "bad input (exit 2)")
 def test_out_is_a_file(tmp_path, capsys):
     target = tmp_path / "afile"
     target.write_text("x")
@@ -250,6 +246,8 @@ def test_out_is_a_file(tmp_path, capsys):
     err = capsys.readouterr().err
     assert target.read_text() == "x"
     assert code == 2, err
+    assert err == (f"projmag simulate: error: {target}: --out must be a folder, found an "
+                   "existing file\n")
 
 
 # --- python -m projmag ------------------------------------------------------------------------

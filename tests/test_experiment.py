@@ -1,6 +1,5 @@
 """The experiment description (TOML): parsing, checking, loading, writing, $PROJMAG_EXPERIMENT."""
 
-import json
 import math
 import shutil
 import tomllib
@@ -121,7 +120,7 @@ def test_unknown_table(tmp_path):
     path = write_toml(tmp_path, SHIPPED_TOML + '\n[sit]\nlat_deg = 1.0\n')
     message = settings_error(path)
     assert "unknown table(s) ['sit']" in message
-    assert "allowed: ['site', 'reference', 'files', 'calibration', 'description']" in message
+    assert f"allowed: {list(experiment.KEYS)}" in message
 
 
 def test_top_level_key_is_an_unknown_table(tmp_path):
@@ -193,9 +192,6 @@ def test_defaults_are_filled_in(tmp_path):
     assert s["files"]["flight"] == "" and s["files"]["truth"] == ""
 
 
-@pytest.mark.xfail(strict=True, raises=TypeError,
-                   reason="BUG experiment.read_settings: a known table given as a "
-                   "value (files = 3) raises TypeError from set(3), not InputError")
 def test_table_given_as_a_value(tmp_path):
     path = write_toml(tmp_path, "files = 3\n" + SHIPPED_TOML.split("[files]")[0])
     assert "files" in settings_error(path)
@@ -269,36 +265,24 @@ def test_load_names_a_missing_record(folder, name):
     assert str(folder / f"{name}.csv") in str(info.value)
 
 
-@pytest.mark.xfail(strict=True, raises=FileNotFoundError,
-                   reason="BUG experiment.load: a missing truth file raises "
-                   "FileNotFoundError (not a ValueError) instead of io.InputError naming it")
 def test_load_names_a_missing_truth_file(folder):
     (folder / "truth.json").unlink()
     with pytest.raises(io.InputError, match="truth.json"):
         experiment.load(folder / "experiment.toml")
 
 
-@pytest.mark.xfail(strict=True, raises=json.JSONDecodeError,
-                   reason="BUG experiment.load: a truth file that is not JSON "
-                   "raises json.JSONDecodeError whose message does not name the file")
 def test_load_names_an_invalid_truth_file(folder):
     (folder / "truth.json").write_text("{not json")
     with pytest.raises(io.InputError, match="truth.json"):
         experiment.load(folder / "experiment.toml")
 
 
-@pytest.mark.xfail(strict=True, raises=TypeError,
-                   reason="BUG experiment.read_settings: value types are not "
-                   "checked; a number as a file name makes load raise TypeError (Path / int)")
 def test_file_name_must_be_text(folder):
     path = write_toml(folder, edited('turntable = "turntable.csv"', "turntable = 3"))
     with pytest.raises(io.InputError, match=r"\[files\] turntable"):
         experiment.load(path)
 
 
-@pytest.mark.xfail(strict=True, raises=ValueError,
-                   reason="BUG experiment.load/reference_for: a site or date the "
-                   "reference field refuses raises geomag's ValueError without the file name")
 def test_reference_error_names_the_file(folder):
     path = write_toml(folder, edited("date = 2021.5", "date = 2040.0"))
     with pytest.raises(io.InputError, match=r"experiment\.toml.*date"):
@@ -405,10 +389,6 @@ def test_to_toml_round_trip_property(title, notes, lat, date, degree):
     assert merged(raw) == s
 
 
-@pytest.mark.xfail(strict=True, raises=io.InputError,
-                   reason="BUG experiment._toml_value: json.dumps escapes "
-                   "characters outside the BMP as UTF-16 surrogate pairs (\\ud83e\\uddf2), "
-                   "which TOML refuses")
 def test_to_toml_round_trips_astral_characters(tmp_path):
     s = experiment.read_settings(DATA / "experiment.toml")
     s["description"]["title"] = "projectile magnetometer \U0001F9F2"

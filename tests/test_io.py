@@ -156,21 +156,15 @@ def test_non_numeric_reports_the_first_bad_line(tmp_path):
     assert "column 'my_nT', line 6: expected a number, found 'y'" in read_error(path, "flight")
 
 
-@pytest.mark.parametrize(("value", "shown"), [("nan", "nan"), ("NaN", "nan"), ("", "nan"),
-                                              ("NA", "nan"), ("inf", "inf"), ("-inf", "-inf"),
-                                              ("1e400", "inf")])
-def test_non_finite_cell(tmp_path, value, shown):
+@pytest.mark.parametrize("value", ["nan", "NaN", "", "NA", "inf", "-inf", "1e400", "null"])
+def test_non_finite_cell(tmp_path, value):
     path = write_lines(tmp_path / "turntable.csv",
                        set_cell(shipped_lines("turntable", 20), 3, "my_nT", value))
     message = read_error(path, "turntable")
     assert "column 'my_nT', line 5: expected a finite number, found " in message
-    assert message.endswith(f"{shown})") or message.endswith(f"{shown!r}") or \
-        message.endswith(shown), message
+    assert message.endswith(f"found {value!r}"), message  # the text as written in the file
 
 
-@pytest.mark.xfail(strict=True, raises=AssertionError,
-                   reason="BUG io.read_record: a non-finite cell is shown as "
-                   "np.float64(inf) / np.float64(nan) (numpy 2 repr), not as the text in the file")
 @pytest.mark.parametrize("value", ["inf", ""])
 def test_non_finite_cell_is_quoted_as_written(tmp_path, value):
     path = write_lines(tmp_path / "turntable.csv",
@@ -225,7 +219,9 @@ def test_thermal_chamber_has_no_time(tmp_path):
 def test_invalid_utf8_is_an_input_error(tmp_path):
     path = tmp_path / "turntable.csv"
     data = "\n".join(shipped_lines("turntable", 10)).encode() + b"\n"
-    path.write_bytes(data.replace(b"11803.500", b"\xff\xfe\xfa", 1))
+    cell = shipped_lines("turntable", 10)[3].split(",")[-1].encode()
+    assert cell in data
+    path.write_bytes(data.replace(cell, b"\xff\xfe\xfa", 1))
     message = read_error(path, "turntable")
     assert "not a readable CSV file" in message or "expected a number" in message
 
@@ -237,10 +233,6 @@ def test_ragged_rows_are_an_input_error(tmp_path):
     assert "not a readable CSV file" in read_error(path, "turntable")
 
 
-@pytest.mark.xfail(strict=True, raises=pytest.fail.Exception,
-                   reason="BUG io.read_record: a header with fewer names than the "
-                   "rows have fields makes pandas use the first column as the index, silently "
-                   "shifting every column left of the deleted name")
 def test_header_shorter_than_rows_is_refused(tmp_path):
     lines = shipped_lines("thermal_chamber", 10)
     lines[0] = lines[0].replace("yaw_deg,", "")  # not a required column of the chamber
@@ -248,21 +240,16 @@ def test_header_shorter_than_rows_is_refused(tmp_path):
     read_error(path, "thermal_chamber")
 
 
-@pytest.mark.xfail(strict=True, raises=AssertionError,
-                   reason="BUG io.read_record: blank lines are skipped by pandas, "
-                   "so the reported line number is off by the number of blank lines before it")
 def test_line_numbers_count_blank_lines(tmp_path):
     lines = shipped_lines("turntable", 10)
     lines.insert(3, "")
     lines = set_cell(lines, 5, "mx_nT", "abc")  # list index 6 = CSV line 7
     path = write_lines(tmp_path / "turntable.csv", lines)
-    message = read_error(path, "turntable")
+    with pytest.warns(io.InputWarning, match="1 blank line"):
+        message = read_error(path, "turntable")
     assert "line 7:" in message
 
 
-@pytest.mark.xfail(strict=True, raises=pytest.fail.Exception,
-                   reason="BUG io.read_record: an empty text cell (position) is "
-                   "accepted as NaN, not reported")
 def test_empty_position_is_refused(tmp_path):
     lines = shipped_lines("thermal_chamber", 10)
     lines[3] = "," + lines[3].split(",", 1)[1]
@@ -329,7 +316,7 @@ def corrupt(lines, kind, how, rng):
     numeric = [c for c in io.SCHEMA[kind] if c not in io.TEXT_COLUMNS]
     rows = len(lines) - 1
     lines = list(lines)
-    if how == "drop_header_name":  # only where no silent shift can happen (see the xfail above)
+    if how == "drop_header_name":  # a shorter header is refused
         header.remove(rng.choice(header))
         lines[0] = ",".join(header)
     elif how == "drop_column":

@@ -1,9 +1,19 @@
-"""Command line: ``projmag simulate`` writes the simulated experiment that the book uses.
+"""Command line: the paper's analysis on an experiment described by a TOML file.
 
-Exit codes: 0 success, 2 bad input (one-line message naming the problem), 1 internal failure.
+  projmag simulate                     write the simulated experiment the book uses
+  projmag calibrate EXPERIMENT.toml    fit temperature model + ellipsoid -> calibration.json
+  projmag attitude EXPERIMENT.toml --calibration FILE    pitch/roll/valid per sample (CSV)
+  projmag report EXPERIMENT.toml       the whole chain: Table 3 (CSV, Markdown), figures, summary
+
+Exit codes: 0 success, 2 bad input (one-line message naming the file, line or column, what
+was expected and what was found), 1 internal failure (``--debug`` shows the traceback).
+Outputs go to ``--out DIR``; an input is never overwritten, existing outputs only with
+``--force``; every file is written atomically, and only after all of them are computed.
 """
 
 import argparse
+import contextlib
+import io as _stdio
 import sys
 import warnings
 from pathlib import Path
@@ -15,10 +25,93 @@ SIMULATED_FILES = ("thermal_chamber.csv", "turntable.csv", "flight.csv", "truth.
 TOML_HEADER = """Experiment description written by `projmag simulate` (see data/README.md).
 Copy it next to your own CSV files and edit it to run the book on your data:
   PROJMAG_EXPERIMENT=path/to/experiment.toml make book"""
+CALIBRATION_FILE = "calibration.json"
+REPORT_FIGURES = ("temperature_model", "field_before", "field_after", "table3",
+                  "attitude_errors")
+REPORT_FILES = (CALIBRATION_FILE, "table3.csv", "table3.md", "attitude_turntable.csv",
+                *(f"figure_{name}.png" for name in REPORT_FIGURES))
+
+
+# --- shared checks -------------------------------------------------------------------------
+
+
+def _out_dir(args):
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise io.InputError(f"{out}: --out must be a folder, found an existing file")
+    return out
+
+
+def _check_targets(args, targets, inputs=()):
+    """Refuse to overwrite an input (ever) or an existing output (without --force)."""
+    inputs = {Path(p).resolve() for p in inputs}
+    clobbered = [str(p) for p in targets if Path(p).resolve() in inputs]
+    if clobbered:
+        raise io.InputError(f"refusing to overwrite input file(s) {', '.join(clobbered)}; "
+                            "choose another --out")
+    existing = [str(p) for p in targets if Path(p).exists()]
+    if existing and not args.force:
+        raise io.InputError(f"refusing to overwrite {', '.join(existing)} (use --force)")
+
+
+class _Progress:
+    """A tqdm bar over named steps, on stderr; off with --quiet or when stderr is no terminal."""
+
+    def __init__(self, args, total, desc):
+        from tqdm import tqdm
+
+        self.bar = tqdm(total=total, desc=desc, file=sys.stderr, leave=False,
+                        disable=True if args.quiet else None, bar_format="{desc}: {n}/{total} "
+                        "{bar} [{elapsed}<{remaining}]")
+        self.started = False
+
+    def __call__(self, label):
+        if self.started:
+            self.bar.update(1)
+        self.started = True
+        self.bar.set_postfix_str(label)
+
+    def close(self):
+        if self.started:
+            self.bar.update(1)
+        self.bar.close()
+
+
+def _load(path, progress):
+    progress("read and validate the records")
+    return experiment.load(Path(path))
+
+
+def _say(args, text):
+    if not args.quiet:
+        print(text)
+
+
+def _figure_png(fig) -> bytes:
+    import matplotlib.pyplot as plt
+
+    buf = _stdio.BytesIO()
+    fig.savefig(buf, format="png", dpi=120, metadata={"Software": None})
+    plt.close(fig)
+    return buf.getvalue()
+
+
+def _write_all(files):
+    """{path: str | bytes | DataFrame} -> files, each atomically, in order."""
+    for path, content in files.items():
+        if isinstance(content, bytes):
+            io.write_bytes(content, path)
+        elif isinstance(content, str):
+            io.write_text(content, path)
+        else:
+            io.write_record(content, path)
+
+
+# --- commands --------------------------------------------------------------------------------
 
 
 def _simulate(args):
-    out = Path(args.out)
+    out = _out_dir(args)
     targets = [out / name for name in SIMULATED_FILES]
     existing = [str(p) for p in targets if p.exists()]
     if existing and not args.force:
@@ -37,12 +130,140 @@ def _simulate(args):
             print(f"{io.sha256(p)}  {p.name}")
 
 
+def _calibrate(args):
+    from projmag import calibration_file, pipeline
+
+    out = _out_dir(args)
+    target = out / CALIBRATION_FILE
+    progress = _Progress(args, 3, "calibrate")
+    exp = _load(args.experiment, progress)
+    _check_targets(args, [target], exp.input_paths().values())
+    progress("fit temperature model and ellipsoid")
+    with _named_warnings(exp.record_path("turntable")):
+        cal = calibration_file.canonical(pipeline.calibrate_experiment_checked(exp))
+        progress("Table 3 after calibration")
+        rep = pipeline.report(exp, cal, figures=False)
+    quality = {"table3_after_percent": dict(zip(rep.table3["quantity"],
+                                                rep.table3["after_percent"].astype(float),
+                                                strict=True))}
+    doc = calibration_file.build(cal, exp, quality)
+    progress.close()
+    io.write_json(doc, target)
+    e = cal.ellipsoid
+    _say(args, f"wrote {target} (projmag {__version__}, {doc['checksum'][:19]}...)\n"
+               f"temperature model: degree {cal.temperature.degree}, calibrated "
+               f"{cal.temperature.temperature_range[0]:g} to "
+               f"{cal.temperature.temperature_range[1]:g} degC\n"
+               f"ellipsoid ({e.method}): residual rms {e.residual_rms:.3g} nT on "
+               f"{e.n_samples} samples")
+
+
+def _attitude(args):
+    from projmag import calibration_file, pipeline
+
+    out = _out_dir(args)
+    progress = _Progress(args, 3, "attitude")
+    exp = _load(args.experiment, progress)
+    kind = args.record or ("flight" if exp.flight is not None else "turntable")
+    record = exp.flight if kind == "flight" else exp.turntable
+    if record is None:
+        raise io.InputError(f"{exp.path}: [files] flight: no flight record in this experiment "
+                            "(use --record turntable)")
+    target = out / f"attitude_{kind}.csv"
+    _check_targets(args, [target], [*exp.input_paths().values(), args.calibration])
+    progress("read the calibration file")
+    cal, doc = calibration_file.read(args.calibration)
+    calibration_file.check_matches(args.calibration, doc, exp)
+    progress(f"solve pitch and roll ({kind})")
+    with _named_warnings(exp.record_path(kind)):
+        table = pipeline.attitude_table(cal, record, exp.reference, series=kind == "flight")
+    progress.close()
+    io.write_record(table, target)
+    n_valid = int(table["valid"].sum())
+    _say(args, f"wrote {target}: {len(table)} samples, {n_valid} valid; rms error against "
+               f"the record's reference: pitch {_rms(table['pitch_error_deg']):.3g} deg, "
+               f"roll {_rms(table['roll_error_deg']):.3g} deg")
+
+
+def _rms(values):
+    import numpy as np
+
+    return float(np.sqrt(np.mean(np.square(np.asarray(values, dtype=float)))))
+
+
+def _report(args):
+    from projmag import calibration_file, pipeline
+
+    out = _out_dir(args)
+    targets = {name: out / name for name in REPORT_FILES}
+    progress = _Progress(args, 6, "report")
+    exp = _load(args.experiment, progress)
+    _check_targets(args, targets.values(), exp.input_paths().values())
+    progress("fit temperature model and ellipsoid")
+    with _named_warnings(exp.record_path("turntable")):
+        cal = calibration_file.canonical(pipeline.calibrate_experiment_checked(exp))
+        rep = pipeline.report(exp, cal, figures=True, progress=progress)
+    progress("render figures")
+    quality = {"table3_after_percent": dict(zip(rep.table3["quantity"],
+                                                rep.table3["after_percent"].astype(float),
+                                                strict=True))}
+    files = {
+        targets[CALIBRATION_FILE]: _json_text(calibration_file.build(cal, exp, quality)),
+        targets["table3.csv"]: rep.table3.to_csv(index=False, lineterminator="\n",
+                                                 float_format="%.6f"),
+        targets["table3.md"]: pipeline.table3_markdown(rep.table3),
+        targets["attitude_turntable.csv"]: rep.attitude,
+    }
+    for name in REPORT_FIGURES:
+        files[targets[f"figure_{name}.png"]] = _figure_png(rep.figures[name])
+    progress.close()
+    _write_all(files)
+    title = exp.settings["description"]["title"] or exp.path.name
+    _say(args, f"{title}\n{rep.summary()}\nwrote {len(files)} files to {out}")
+
+
+def _json_text(doc):
+    import json
+
+    return json.dumps(doc, indent=2, sort_keys=True) + "\n"
+
+
+@contextlib.contextmanager
+def _named_warnings(path):
+    """Re-issue the warnings raised inside with the record's file name in front."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        yield
+    for w in caught:
+        message = str(w.message)
+        if path is not None and not message.startswith(str(path)):
+            message = f"{path}: {message}"
+        warnings.warn(message, w.category, stacklevel=2)
+
+
+# --- parser ----------------------------------------------------------------------------------
+
+
+def _common(p, out_default):
+    p.add_argument("--out", default=out_default, help=f"output folder (default: {out_default})")
+    p.add_argument("--force", action="store_true", help="overwrite existing outputs")
+    p.add_argument("--quiet", action="store_true",
+                   help="no progress bar and no summary (warnings and errors still shown)")
+    p.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
+                   help="show tracebacks")
+
+
 def build_parser():
-    parser = argparse.ArgumentParser(prog="projmag", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(
+        prog="projmag", description=__doc__.split("\n\n")[0].replace("\n", " "),
+        epilog="exit codes: 0 success, 2 bad input, 1 internal failure")
     parser.add_argument("--version", action="version", version=f"projmag {__version__}")
     parser.add_argument("--debug", action="store_true", help="show tracebacks")
     sub = parser.add_subparsers(dest="command", required=True)
-    p = sub.add_parser("simulate", help="write the simulated experiment (CSV records, truth.json)")
+
+    p = sub.add_parser("simulate", help="write the simulated experiment (CSV records, truth.json)",
+                       description="Write the simulated experiment: thermal_chamber.csv, "
+                       "turntable.csv, flight.csv, truth.json and experiment.toml.")
     p.add_argument("--out", default="data", help="output folder (default: data)")
     p.add_argument("--seed", type=int, default=2021, help="random seed (default: 2021)")
     p.add_argument("--reference", choices=simulate.REFERENCE_FIELDS, default="igrf",
@@ -51,19 +272,69 @@ def build_parser():
                    help="experiment date, decimal year (default: %(default)s)")
     p.add_argument("--force", action="store_true", help="overwrite existing outputs")
     p.add_argument("--quiet", action="store_true", help="print nothing on success")
+    p.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
+                   help="show tracebacks")
     p.set_defaults(func=_simulate)
+
+    p = sub.add_parser("calibrate", help="fit the temperature model and ellipsoid -> "
+                       "calibration.json",
+                       description="Fit the temperature model (thermal-chamber record) and "
+                       "the ellipsoid (turntable record) of an experiment and write "
+                       f"{CALIBRATION_FILE}: versioned JSON with the fitted parameters, fit "
+                       "quality, the inputs' SHA-256, the package version and a checksum.")
+    p.add_argument("experiment", metavar="EXPERIMENT.toml", help="the experiment file")
+    _common(p, "results")
+    p.set_defaults(func=_calibrate)
+
+    p = sub.add_parser("attitude", help="pitch, roll and valid per sample (CSV, degrees)",
+                       description="Apply a calibration file to a record of the experiment and "
+                       "solve pitch and roll per sample (Eq. 27-28); writes "
+                       "attitude_<record>.csv: time_s, pitch_deg, roll_deg, valid (1/0) and "
+                       "the errors against the record's reference angles.")
+    p.add_argument("experiment", metavar="EXPERIMENT.toml", help="the experiment file")
+    p.add_argument("--calibration", required=True, metavar="FILE",
+                   help=f"a {CALIBRATION_FILE} written by `projmag calibrate`")
+    p.add_argument("--record", choices=("flight", "turntable"), default=None,
+                   help="which record (default: flight if the experiment has one)")
+    _common(p, "results")
+    p.set_defaults(func=_attitude)
+
+    p = sub.add_parser("report", help="the whole chain: Table 3 (CSV, Markdown), figures, "
+                       "summary",
+                       description="Calibrate, compute Table 3 before/after on the turntable "
+                       "record, solve the attitude, and write " + ", ".join(REPORT_FILES)
+                       + "; prints a summary.")
+    p.add_argument("experiment", metavar="EXPERIMENT.toml", help="the experiment file")
+    _common(p, "results")
+    p.set_defaults(func=_report)
     return parser
+
+
+def _print_warnings(command, caught):
+    seen = set()
+    for w in caught:
+        text = " ".join(str(w.message).split())
+        if text not in seen:
+            seen.add(text)
+            print(f"projmag {command}: warning: {text}", file=sys.stderr)
 
 
 def main(argv=None):
     parser = build_parser()
     args = parser.parse_args(argv)
+    if args.command != "simulate":
+        import matplotlib
+
+        matplotlib.use("Agg")
     try:
-        args.func(args)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always", UserWarning)
+            args.func(args)
+        _print_warnings(args.command, caught)
     except ValueError as exc:  # InputError and validation errors: bad input
         if args.debug:
             raise
-        print(f"projmag {args.command}: error: {exc}", file=sys.stderr)
+        print(f"projmag {args.command}: error: {' '.join(str(exc).split())}", file=sys.stderr)
         return 2
     except Exception as exc:
         if args.debug:

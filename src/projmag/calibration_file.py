@@ -1,0 +1,154 @@
+"""The calibration file written by ``projmag calibrate``: JSON, versioned, checksummed.
+
+Content: the fitted temperature model and ellipsoid (their ``to_dict``, which round-trip
+bit for bit), fit quality, the SHA-256 of every input, the record format the readings were
+mapped with, the package version, and a checksum of all that. Reading refuses a file of
+another format, format version or package version, or whose checksum does not match (an
+edited or damaged file); it is parsed as data only (``json``, NaN/Infinity refused).
+"""
+
+import hashlib
+import json
+from pathlib import Path
+
+import numpy as np
+
+from projmag import __version__, io
+from projmag.ellipsoid import EllipsoidFit
+from projmag.pipeline import Calibration
+from projmag.temperature import TemperatureModel
+
+FORMAT = "projmag-calibration"
+FORMAT_VERSION = 1
+
+
+def _canonical(doc) -> bytes:
+    body = {k: v for k, v in doc.items() if k != "checksum"}
+    return json.dumps(body, sort_keys=True, separators=(",", ":"), ensure_ascii=True,
+                      allow_nan=False).encode("ascii")
+
+
+def checksum(doc) -> str:
+    """``"sha256:<hex>"`` of the canonical JSON of ``doc`` without its ``checksum`` key."""
+    return "sha256:" + hashlib.sha256(_canonical(doc)).hexdigest()
+
+
+def record_format_dict(fmt: io.RecordFormat) -> dict:
+    return {"columns": dict(sorted(fmt.columns.items())), "field_columns": list(fmt.field_columns),
+            "units": fmt.units, "nT_per_count": fmt.nT_per_count, "axes": list(fmt.axes),
+            "positions": dict(sorted(fmt.positions.items()))}
+
+
+def _finite_or_none(x):
+    x = float(x)
+    return x if np.isfinite(x) else None
+
+
+def build(cal: Calibration, exp, quality=None) -> dict:
+    """The calibration document (a dict, checksum included) for ``cal`` fitted on ``exp``."""
+    ref = exp.reference
+    e = cal.ellipsoid
+    inputs = {}
+    for name in ("experiment", "thermal_chamber", "turntable"):
+        path = exp.input_paths()[name]
+        inputs[name] = {"file": path.name, "sha256": io.sha256(path)}
+    ellipsoid = e.to_dict()
+    ellipsoid["condition_number"] = _finite_or_none(ellipsoid["condition_number"])
+    doc = {
+        "format": FORMAT,
+        "format_version": FORMAT_VERSION,
+        "package_version": __version__,
+        "created_by": "projmag calibrate",
+        "experiment_title": exp.settings["description"]["title"],
+        "reference_field": {"source": ref.source, "total_nT": float(ref.total_nT),
+                            "inclination_deg": float(ref.inclination_deg),
+                            "declination_deg": float(ref.declination_deg),
+                            "enu_nT": [float(v) for v in ref.enu]},
+        "calibration_settings": dict(exp.calibration_settings),
+        "record_format": record_format_dict(exp.record_format),
+        "inputs": inputs,
+        "temperature_model": cal.temperature.to_dict(),
+        "ellipsoid": ellipsoid,
+        "quality": {
+            "ellipsoid_residual_rms_nT": float(e.residual_rms),
+            "ellipsoid_residual_max_nT": float(e.residual_max),
+            "ellipsoid_magnitude_spread": float(e.magnitude_spread),
+            "ellipsoid_condition_number": _finite_or_none(e.condition_number),
+            "ellipsoid_converged": bool(e.converged),
+            "ellipsoid_n_samples": int(e.n_samples),
+            "temperature_range_C": [float(v) for v in cal.temperature.temperature_range],
+            **(quality or {}),
+        },
+    }
+    doc["checksum"] = checksum(doc)
+    return doc
+
+
+def write(path, cal: Calibration, exp, quality=None) -> dict:
+    """Write the calibration file atomically; returns the document."""
+    doc = build(cal, exp, quality)
+    io.write_json(doc, path)
+    return doc
+
+
+def _refuse_constant(name):
+    raise ValueError(f"{name} is not allowed in a calibration file")
+
+
+def read(path) -> tuple[Calibration, dict]:
+    """Read and verify a calibration file: (Calibration, the document)."""
+    path = Path(path)
+    if not path.is_file():
+        raise io.InputError(f"{path}: calibration file not found")
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8"), parse_constant=_refuse_constant)
+    except (ValueError, UnicodeDecodeError) as exc:
+        raise io.InputError(f"{path}: not a calibration file (invalid JSON: {exc})") from None
+    if not isinstance(doc, dict) or doc.get("format") != FORMAT:
+        found = doc.get("format") if isinstance(doc, dict) else type(doc).__name__
+        raise io.InputError(f"{path}: not a calibration file: expected format {FORMAT!r}, "
+                            f"found {found!r}")
+    if doc.get("format_version") != FORMAT_VERSION:
+        raise io.InputError(f"{path}: calibration format version: expected {FORMAT_VERSION}, "
+                            f"found {doc.get('format_version')!r}")
+    if doc.get("package_version") != __version__:
+        raise io.InputError(f"{path}: written by projmag {doc.get('package_version')}, this is "
+                            f"projmag {__version__}: run `projmag calibrate` again")
+    try:
+        expected = checksum(doc)
+    except (TypeError, ValueError) as exc:
+        raise io.InputError(f"{path}: malformed calibration file ({exc})") from None
+    if doc.get("checksum") != expected:
+        raise io.InputError(f"{path}: checksum mismatch (file edited or damaged): expected "
+                            f"{expected}, found {doc.get('checksum')!r}")
+    try:
+        ellipsoid = dict(doc["ellipsoid"])
+        if ellipsoid["condition_number"] is None:
+            ellipsoid["condition_number"] = float("inf")
+        cal = Calibration(temperature=TemperatureModel.from_dict(doc["temperature_model"]),
+                          ellipsoid=EllipsoidFit.from_dict(ellipsoid))
+    except (KeyError, TypeError, ValueError) as exc:
+        raise io.InputError(f"{path}: malformed calibration file ({exc!r})") from None
+    return cal, doc
+
+
+def check_matches(path, doc, exp):
+    """Refuse a calibration made with another record format than ``exp`` reads its data with."""
+    mine = record_format_dict(exp.record_format)
+    theirs = doc.get("record_format")
+    if theirs != json.loads(json.dumps(mine)):
+        diff = sorted(k for k in mine if (theirs or {}).get(k) != mine[k])
+        raise io.InputError(f"{path}: made for another record format ({diff} differ from "
+                            f"{exp.path}); calibrate with this experiment file")
+
+
+def canonical(cal: Calibration) -> Calibration:
+    """``cal`` as a file holds it (through ``to_dict``/``from_dict``).
+
+    The parameters are identical to the last bit either way, but a freshly fitted model may
+    hold transposed (non-contiguous) coefficient arrays, and numpy's ``einsum`` can sum in
+    another order for another memory layout; applying the canonical form makes results
+    from memory and from a file identical bit for bit.
+    """
+    return Calibration(temperature=TemperatureModel.from_dict(cal.temperature.to_dict()),
+                       ellipsoid=EllipsoidFit.from_dict(cal.ellipsoid.to_dict()))
