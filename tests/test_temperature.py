@@ -469,6 +469,9 @@ def test_to_dict_round_trip_is_bit_exact(noisy_table, anchor):
     assert back.anchored is anchor
     raw = np.array([[1000.0, 2000.0, -3000.0]])
     np.testing.assert_array_equal(back.compensate(raw, 42.0), model.compensate(raw, 42.0))
+    many = np.random.default_rng(3).normal(0.0, 30000.0, (500, 3))
+    temps = np.linspace(-30.0, 50.0, 500)
+    np.testing.assert_array_equal(back.compensate(many, temps), model.compensate(many, temps))
     with pytest.raises(ValueError, match="b0"):
         TemperatureModel.from_dict({k: v for k, v in d.items() if k != "b0"})
 

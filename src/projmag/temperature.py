@@ -265,7 +265,8 @@ class TemperatureModel:
         object.__setattr__(self, "T0", _check_scalar("T0", self.T0))
         object.__setattr__(self, "b0", _readonly(_check_b0(self.b0)))
         for name in ("scale_coeffs", "bias_coeffs"):
-            value = np.asarray(getattr(self, name), dtype=float)
+            # contiguous, so a fitted model and one read back from a file sum in one order
+            value = np.ascontiguousarray(getattr(self, name), dtype=float)
             if value.ndim != 2 or value.shape[0] != 3 or not np.all(np.isfinite(value)):
                 raise ValueError(f"{name}: expected a finite array of shape (3, degree+1)")
             object.__setattr__(self, name, _readonly(value))
