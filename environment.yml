@@ -48,6 +48,7 @@ dependencies:
       - latexcodec==3.0.1
       - lazy-importer==0.1.0
       - linkify-it-py==2.2.0
+      - magcal==1.0.1
       - markdown-it-py==3.0.0
       - MarkupSafe==3.0.4
       - matplotlib-inline==0.2.2
@@ -80,14 +81,17 @@ dependencies:
       - Pygments==2.21.0
       - pyIGRF==0.3.3
       - pyparsing==3.3.3
+      - pyserial==3.5
       - PySocks==1.7.1
       - pytest-cov==7.1.0
       - pytest==9.2.0
       - python-dateutil==4.0.0
       - PyYAML==6.0.4
       - pyzmq==27.3.0
+      - questionary==2.1.1
       - referencing==0.37.0
       - requests==2.34.2
+      - rich==15.0.0
       - rpds-py==2026.9.1
       - ruff==0.17.7
       - scipy==1.17.1

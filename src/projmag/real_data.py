@@ -1,0 +1,229 @@
+"""Loaders for the two third-party magnetometer recordings used for validation (not ours).
+
+The files are **not** part of this repository and must never be copied into it (see their
+README). They are looked for in ``<repository>/../shared/data/real/``, or in the folder named
+by ``$PROJMAG_REAL_DATA``. Every loader raises :class:`RealDataNotFound` (a
+``FileNotFoundError``) with the path it tried when a file is absent, so tests can skip and
+notebooks can say so.
+
+=============  ======================================  ===========  ==================
+name           file                                    unit         content
+=============  ======================================  ===========  ==================
+``"xio"``      ``xio-fusion-sensor-data.csv``          uT           13 514 rows, 100 Hz,
+                                                                    hand-held IMU turned
+                                                                    mostly about its
+                                                                    vertical axis
+``"bazhin"``   ``bazhin-ellipsoid-fit-mag-out.txt``    raw counts   347 rows, a tumbled
+                                                                    low-cost sensor
+=============  ======================================  ===========  ==================
+
+Sources: github.com/xioTechnologies/Fusion ``Examples/Python/sensor_data.csv`` (MIT) and
+github.com/aleksandrbazhin/ellipsoid_fit_python ``mag_out.txt`` (MIT).
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from projmag import ellipsoid
+from projmag.errors import CalibrationError
+
+__all__ = [
+    "ENV_VAR",
+    "RECORDINGS",
+    "RealDataNotFound",
+    "Recording",
+    "default_folder",
+    "available",
+    "path_of",
+    "load",
+    "load_xio",
+    "load_bazhin",
+    "magnitude_spread",
+    "sphere_fraction",
+    "compare_fits",
+]
+
+ENV_VAR = "PROJMAG_REAL_DATA"
+_XIO_COLUMNS = ("Magnetometer X (uT)", "Magnetometer Y (uT)", "Magnetometer Z (uT)")
+
+
+class RealDataNotFound(FileNotFoundError):
+    """A third-party recording is not where it was looked for."""
+
+
+@dataclass(frozen=True)
+class Recording:
+    """What is known about one recording: its file name, unit and a one-line description."""
+
+    name: str
+    filename: str
+    unit: str
+    description: str
+    #: factor to nT, or None when the unit is not physical (raw counts)
+    to_nT: float | None
+
+
+RECORDINGS = {
+    "xio": Recording(
+        "xio", "xio-fusion-sensor-data.csv", "uT",
+        "x-io Fusion example: hand-held IMU, 100 Hz, turned mostly about its vertical axis "
+        "(partial coverage)", 1000.0),
+    "bazhin": Recording(
+        "bazhin", "bazhin-ellipsoid-fit-mag-out.txt", "raw counts",
+        "ellipsoid_fit_python example: a tumbled low-cost magnetometer (good 3-D coverage)",
+        None),
+}
+
+
+def default_folder() -> Path:
+    """``$PROJMAG_REAL_DATA`` if set, else ``<repository>/../shared/data/real``."""
+    env = os.environ.get(ENV_VAR)
+    if env:
+        return Path(env)
+    return Path(__file__).resolve().parents[2].parent / "shared" / "data" / "real"
+
+
+def _recording(name):
+    try:
+        return RECORDINGS[name]
+    except KeyError:
+        raise ValueError(f"name: expected one of {sorted(RECORDINGS)}, got {name!r}") from None
+
+
+def path_of(name, folder=None) -> Path:
+    """Where the recording ``name`` is looked for."""
+    return Path(folder or default_folder()) / _recording(name).filename
+
+
+def available(name=None, folder=None) -> bool:
+    """True if the recording ``name`` (or, with ``name=None``, every recording) is present."""
+    names = list(RECORDINGS) if name is None else [name]
+    return all(path_of(n, folder).is_file() for n in names)
+
+
+def _require(name, folder):
+    p = path_of(name, folder)
+    if not p.is_file():
+        raise RealDataNotFound(
+            f"real recording {name!r} not found at {p} (third-party file, not shipped with "
+            f"the repository; put the shared data folder beside it or set ${ENV_VAR})"
+        )
+    return p
+
+
+def load_xio(folder=None) -> np.ndarray:
+    """The x-io Fusion magnetometer columns, (13514, 3) float in **uT** (as recorded).
+
+    The sensor updates more slowly than the 100 Hz log, so consecutive rows repeat; they are
+    returned as recorded (``np.any(np.diff(m, axis=0) != 0, axis=1)`` finds the updates).
+    """
+    p = _require("xio", folder)
+    df = pd.read_csv(p)
+    missing = [c for c in _XIO_COLUMNS if c not in df.columns]
+    if missing:
+        raise ValueError(f"{p}: expected columns {list(_XIO_COLUMNS)}, missing {missing}")
+    return df[list(_XIO_COLUMNS)].to_numpy(dtype=float)
+
+
+def load_bazhin(folder=None) -> np.ndarray:
+    """The ellipsoid_fit_python sample, (347, 3) float in **raw counts** (no physical unit)."""
+    p = _require("bazhin", folder)
+    arr = np.loadtxt(p, dtype=float, ndmin=2)
+    if arr.shape[1] != 3:
+        raise ValueError(f"{p}: expected 3 space-separated columns x y z, got {arr.shape[1]}")
+    return arr
+
+
+def load(name, folder=None) -> np.ndarray:
+    """:func:`load_xio` or :func:`load_bazhin` by name; in the recording's own unit."""
+    return {"xio": load_xio, "bazhin": load_bazhin}[_recording(name).name](folder)
+
+
+# --------------------------------------------------------------------------------------
+# Summaries used by the book and the tests (any (N, 3) record, not only these two)
+# --------------------------------------------------------------------------------------
+
+
+def magnitude_spread(vectors):
+    """std / mean of ``|v|`` over the rows of ``vectors`` (dimensionless)."""
+    r = np.linalg.norm(np.asarray(vectors, dtype=float), axis=-1)
+    return float(r.std() / r.mean())
+
+
+def _fibonacci_sphere(n):
+    i = np.arange(n) + 0.5
+    z = 1 - 2 * i / n
+    phi = np.pi * (1 + 5**0.5) * i
+    r = np.sqrt(1 - z * z)
+    return np.column_stack([r * np.cos(phi), r * np.sin(phi), z])
+
+
+def sphere_fraction(directions, n_cells=200):
+    """Share of the sphere of directions visited: the unit sphere is cut into ``n_cells``
+    near-equal-area cells (nearest of a Fibonacci lattice) and the share of cells holding at
+    least one of the unit ``directions`` (N, 3) is returned. 1 = every direction seen. Cells
+    a record only touches count fully, so a cap of a quarter of the sphere reads ~0.3."""
+    u = np.asarray(directions, dtype=float)
+    u = u / np.linalg.norm(u, axis=1, keepdims=True)
+    cells = _fibonacci_sphere(int(n_cells))
+    hit = np.zeros(cells.shape[0], dtype=bool)
+    for start in range(0, u.shape[0], 8192):
+        hit[np.argmax(u[start:start + 8192] @ cells.T, axis=1)] = True
+    return float(hit.mean())
+
+
+def compare_fits(samples, methods=("paper", "li-griffiths", "ml", "sphere", "diagonal", "auto"),
+                 reference_magnitude=None):
+    """Fit each method to one record and summarise; a DataFrame with one row per method.
+
+    ``methods`` are names of :data:`projmag.ellipsoid.METHODS` or ``{label: name or callable}``
+    with a callable ``f(samples) -> (center, W)`` (a peer calibrator). Columns: ``model``,
+    ``spread_pct`` (std/mean of the corrected magnitude, %), ``field_magnitude`` (the fit's F,
+    in the record's unit), ``converged``, ``warning`` (an auto WARNING note), ``time_ms``,
+    ``error`` (CalibrationError message, empty if it fitted) and ``fit`` (the EllipsoidFit or
+    None). The uncorrected spread about the sample mean is in ``df.attrs["spread_before_pct"]``
+    and the direction coverage (sphere fraction and lambda_min of the scatter of unit
+    directions from the sphere fit's centre, 1/3 for the full sphere) in ``df.attrs``.
+    """
+    y = np.asarray(samples, dtype=float)
+    items = methods.items() if isinstance(methods, dict) else [(m, m) for m in methods]
+    rows = []
+    for label, m in items:
+        t0 = time.perf_counter()
+        row = {"method": label, "model": "", "spread_pct": np.nan, "field_magnitude": np.nan,
+               "converged": False, "warning": False, "time_ms": np.nan, "error": "",
+               "fit": None}
+        try:
+            if callable(m):
+                center, W = m(y)
+                corrected = (y - np.asarray(center)) @ np.asarray(W).T
+                row.update(model="full (peer)", converged=True,
+                           field_magnitude=float(np.linalg.norm(corrected, axis=1).mean()))
+            else:
+                fit = ellipsoid.fit_ellipsoid(y, m, reference_magnitude)
+                corrected = fit.apply(y)
+                row.update(model=fit.model, converged=fit.converged, fit=fit,
+                           field_magnitude=fit.field_magnitude,
+                           warning=any("WARNING" in n for n in fit.notes))
+            row["spread_pct"] = 100 * magnitude_spread(corrected)
+        except CalibrationError as exc:
+            row["error"] = str(exc)
+        row["time_ms"] = 1e3 * (time.perf_counter() - t0)
+        rows.append(row)
+    df = pd.DataFrame(rows).set_index("method")
+    df.attrs["spread_before_pct"] = 100 * magnitude_spread(y - y.mean(axis=0))
+    df.attrs["spread_raw_pct"] = 100 * magnitude_spread(y)
+    sphere = ellipsoid.fit_ellipsoid(y, "sphere")
+    u = y - sphere.center
+    df.attrs["sphere_fraction"] = sphere_fraction(u)
+    scatter = (u / np.linalg.norm(u, axis=1, keepdims=True))
+    df.attrs["lambda_min"] = float(np.linalg.eigvalsh(scatter.T @ scatter / len(u))[0])
+    df.attrs["n_samples"] = int(len(y))
+    return df

@@ -1,0 +1,98 @@
+"""Tests on the third-party recordings in <repo>/../shared/data/real/ (skipped when absent).
+
+The files are not part of the repository and are never copied into it.
+"""
+
+import numpy as np
+import pytest
+
+from projmag import real_data
+from projmag.ellipsoid import fit_ellipsoid
+
+FOLDER = real_data.default_folder()
+needs_files = pytest.mark.skipif(
+    not real_data.available(),
+    reason=f"third-party real recordings not found at {FOLDER} (not shipped with the repository)",
+)
+
+
+def test_missing_folder_raises_a_clear_error(tmp_path):
+    assert not real_data.available(folder=tmp_path)
+    for loader in (real_data.load_xio, real_data.load_bazhin):
+        with pytest.raises(real_data.RealDataNotFound, match="not found at") as exc:
+            loader(tmp_path)
+        assert str(tmp_path) in str(exc.value)
+        assert isinstance(exc.value, FileNotFoundError)
+    with pytest.raises(ValueError, match="name"):
+        real_data.load("nope")
+
+
+def test_environment_variable_overrides_the_folder(tmp_path, monkeypatch):
+    monkeypatch.setenv(real_data.ENV_VAR, str(tmp_path))
+    assert real_data.default_folder() == tmp_path
+    np.savetxt(tmp_path / real_data.RECORDINGS["bazhin"].filename, np.arange(12).reshape(4, 3))
+    np.testing.assert_array_equal(real_data.load("bazhin"), np.arange(12.0).reshape(4, 3))
+
+
+def test_summaries_on_synthetic_data():
+    rng = np.random.default_rng(0)
+    v = rng.standard_normal((4000, 3))
+    u = v / np.linalg.norm(v, axis=1, keepdims=True)
+    assert real_data.magnitude_spread(5 * u) == pytest.approx(0.0, abs=1e-15)
+    assert real_data.sphere_fraction(u) == 1.0
+    cap = u[u[:, 2] > 0.5]  # a quarter of the sphere's area
+    # cells the cap only touches count fully: an over-estimate by about one ring of cells
+    assert 0.25 <= real_data.sphere_fraction(cap) <= 0.35
+
+
+@needs_files
+def test_loaders_units_and_shapes():
+    x = real_data.load_xio()
+    b = real_data.load_bazhin()
+    assert x.shape == (13514, 3) and b.shape == (347, 3)
+    # uT: the Earth's field is 25-65 uT; raw counts of the bazhin sensor are in the hundreds
+    assert 25 < np.median(np.linalg.norm(x, axis=1)) < 65
+    assert np.abs(b).max() > 100 and np.all(b == np.round(b))
+    assert real_data.RECORDINGS["xio"].unit == "uT" and real_data.RECORDINGS["xio"].to_nT == 1e3
+    assert real_data.RECORDINGS["bazhin"].to_nT is None
+
+
+@needs_files
+def test_bazhin_full_fit_brings_the_spread_from_17_to_about_2_percent():
+    b = real_data.load_bazhin()
+    table = real_data.compare_fits(b, ("paper", "li-griffiths", "ml", "sphere", "auto"))
+    assert table.attrs["spread_before_pct"] == pytest.approx(16.8, abs=0.2)  # README: ~17 %
+    # README: Li-Griffiths "about 2 % or less"; measured 2.06 % for every full fit (paper,
+    # li-griffiths, ml agree to 0.002 points): the floor of the 9-parameter model here.
+    for method in ("paper", "li-griffiths", "ml"):
+        assert table.loc[method, "spread_pct"] <= 2.1
+    assert table.loc["ml", "spread_pct"] <= table.loc["li-griffiths", "spread_pct"] + 1e-9
+    # hard iron only is not enough on this sensor, and auto sees it
+    assert table.loc["sphere", "spread_pct"] > 4.0
+    assert table.loc["auto", "model"] == "full" and not table.loc["auto", "warning"]
+    assert table.attrs["sphere_fraction"] > 0.6 and table.attrs["lambda_min"] > 0.2
+
+
+@needs_files
+@pytest.mark.parametrize("record", ["all rows", "distinct updates", "every 10th row"])
+def test_xio_partial_coverage_is_not_an_unflagged_full_fit(record):
+    x = real_data.load_xio() * 1e3
+    if record == "distinct updates":
+        x = x[np.r_[True, np.any(np.diff(x, axis=0) != 0, axis=1)]]
+    elif record == "every 10th row":
+        x = x[::10]
+    fit = fit_ellipsoid(x, "auto")
+    warned = any("WARNING" in n for n in fit.notes)
+    assert fit.model != "full" or warned, fit.notes
+    assert any("lambda_min" in n for n in fit.notes)
+    # the coverage is poor: ~ a sixth of the sphere, lambda_min far below 1/3
+    table = real_data.compare_fits(x, ("sphere",))
+    assert table.attrs["sphere_fraction"] < 0.25 and table.attrs["lambda_min"] < 0.1
+
+
+@needs_files
+def test_xio_paper_fit_is_not_an_ellipsoid():
+    x = real_data.load_xio() * 1e3
+    table = real_data.compare_fits(x, ("paper", "li-griffiths"))
+    assert "not an ellipsoid" in table.loc["paper", "error"]
+    assert table.loc["li-griffiths", "model"] == "full"
