@@ -161,9 +161,11 @@ def test_calibrate_writes_what_report_writes(small, reported, tmp_path, capsys):
         (reported / "calibration.json").read_bytes()
 
 
-def test_calibration_round_trip_bit_for_bit(small, tmp_path):
+@pytest.mark.parametrize("align", [False, True])
+def test_calibration_round_trip_bit_for_bit(small, tmp_path, align):
     exp = experiment.load(small / "experiment.toml")
-    fitted = pipeline.calibrate_experiment(exp)
+    fitted = pipeline.calibrate_experiment(exp, align=align)
+    assert (fitted.alignment is not None) is align
     calibration_file.write(tmp_path / "c.json", fitted, exp)
     back, _ = calibration_file.read(tmp_path / "c.json")
     # the parameters, to the last bit
@@ -174,13 +176,15 @@ def test_calibration_round_trip_bit_for_bit(small, tmp_path):
     for name in ("center", "correction", "quadric"):
         assert np.array_equal(getattr(fitted.ellipsoid, name), getattr(back.ellipsoid, name))
     assert fitted.ellipsoid.to_dict() == back.ellipsoid.to_dict()
+    if align:
+        assert np.array_equal(fitted.alignment.rotation, back.alignment.rotation)
+        assert fitted.alignment.to_dict() == back.alignment.to_dict()
     # applying: the file gives exactly what the command line applies (canonical form)
     raw = pipeline.readings(exp.turntable)
     temp = exp.turntable["temperature_C"].to_numpy()
     canonical = calibration_file.canonical(fitted)
     assert np.array_equal(back.apply(raw, temp), canonical.apply(raw, temp))
-    np.testing.assert_allclose(back.apply(raw, temp), fitted.apply(raw, temp), rtol=0,
-                               atol=1e-9)
+    assert np.array_equal(back.apply(raw, temp), fitted.apply(raw, temp))
     # and writing what was read gives the same bytes
     calibration_file.write(tmp_path / "again.json", back, exp)
     assert (tmp_path / "again.json").read_bytes() == (tmp_path / "c.json").read_bytes()
@@ -214,7 +218,7 @@ def test_internal_error_exits_1(small, tmp_path, capsys, monkeypatch):
     def broken(*args, **kwargs):
         raise RuntimeError("solver exploded")
 
-    monkeypatch.setattr(pipeline, "calibrate_experiment_checked", broken)
+    monkeypatch.setattr(pipeline, "calibrate_experiment", broken)
     code, _, err = run(capsys, "calibrate", small / "experiment.toml", "--out", tmp_path)
     assert code == 1
     assert err == "projmag calibrate: internal error: RuntimeError('solver exploded') " \

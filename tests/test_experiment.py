@@ -74,7 +74,8 @@ def test_shipped_experiment_loads(shipped):
     assert set(io.SCHEMA["turntable"]) <= set(shipped.turntable.columns)
     assert isinstance(shipped.truth, dict) and "A" in shipped.truth
     assert shipped.calibration_settings == {"reference_temperature_C": 20.0,
-                                            "temperature_degree": 2, "ellipsoid_method": "paper"}
+                                            "temperature_degree": 2, "ellipsoid_method": "paper",
+                                            "align": False}
 
 
 def test_shipped_settings_are_complete():
@@ -366,10 +367,23 @@ def test_to_toml_leaves_out_unset_and_unknown_keys():
     assert text == "[site]\nlat_deg = 1.0\n"
 
 
-@pytest.mark.parametrize("value", [True, [1, 2], {"a": 1}, (1,)])
+@pytest.mark.parametrize("value", [[1, 2], {"a": 1}, (1,), 1j])
 def test_to_toml_refuses_unwritable_values(value):
     with pytest.raises(ValueError, match="cannot write"):
         experiment.to_toml({"site": {"lat_deg": value}})
+
+
+def test_align_is_a_boolean_written_and_read_back(tmp_path):
+    settings = experiment.read_settings(experiment.SHIPPED)
+    settings["calibration"]["align"] = True
+    text = experiment.to_toml(settings)
+    assert "align = true" in text
+    path = tmp_path / "experiment.toml"
+    path.write_text(text.replace("thermal_chamber.csv", str(DATA / "thermal_chamber.csv")))
+    assert experiment.read_settings(path)["calibration"]["align"] is True
+    path.write_text(text.replace("align = true", 'align = "yes"'))
+    with pytest.raises(io.InputError, match=r"\[calibration\] align: expected true or false"):
+        experiment.read_settings(path)
 
 
 TOML_TEXT = st.text(st.characters(max_codepoint=0xFFFF, exclude_categories=("Cs",)),

@@ -55,3 +55,22 @@ def test_method_override(exp):
     a = pipeline.calibrate_experiment(exp, method="li-griffiths")
     assert a.ellipsoid.method == "li-griffiths"
     assert pipeline.calibrate_experiment(exp).ellipsoid.method == "paper"
+
+
+def test_alignment_removes_the_rotation_the_sphere_fit_cannot_see(exp):
+    paper = pipeline.table3_before_after(exp)[("after", "error")]
+    aligned = pipeline.table3_before_after(exp, align=True)[("after", "error")]
+    assert (aligned[["pitch", "roll"]] < paper[["pitch", "roll"]] / 10).all()
+    assert aligned[["x_field", "y_field", "z_field"]].max() < 20.0  # nT: noise level
+    cal = pipeline.calibrate_experiment(exp, align=True)
+    assert 1.0 < cal.alignment.angle_deg < 6.0
+
+
+def test_a_fit_the_data_cannot_support_names_the_file(exp):
+    few = exp.turntable.iloc[:5]
+    with pytest.raises(ValueError, match="turntable.csv: ellipsoid fit"):
+        pipeline.calibrate(exp.thermal_chamber, few, exp.reference,
+                           sources=("thermal_chamber.csv", "turntable.csv"))
+    with pytest.raises(ValueError) as plain:
+        pipeline.calibrate(exp.thermal_chamber, few, exp.reference)
+    assert "turntable.csv" not in str(plain.value)

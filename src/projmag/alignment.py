@@ -25,7 +25,7 @@ single direction is not observable: all ``v_i`` (nearly) parallel raise
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -92,6 +92,18 @@ class AlignmentResult:
     def apply(self, calibrated):
         """Shorthand for :func:`apply_alignment`."""
         return apply_alignment(self, calibrated)
+
+    def to_dict(self):
+        """JSON-ready (plain lists and floats); :meth:`from_dict` restores it bit for bit."""
+        return {f.name: np.asarray(getattr(self, f.name)).tolist() for f in fields(self)}
+
+    @classmethod
+    def from_dict(cls, d):
+        names = {f.name for f in fields(cls)}
+        if set(d) != names:
+            raise ValueError(f"alignment: expected keys {sorted(names)}, got {sorted(d)}")
+        arrays = ("rotation", "rotvec_deg", "sensitivity", "covariance")
+        return cls(**{k: np.asarray(v, dtype=float) if k in arrays else v for k, v in d.items()})
 
 
 def _vectors(name, value):

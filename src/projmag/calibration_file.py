@@ -14,12 +14,13 @@ from pathlib import Path
 import numpy as np
 
 from projmag import __version__, io
+from projmag.alignment import AlignmentResult
 from projmag.ellipsoid import EllipsoidFit
 from projmag.pipeline import Calibration
 from projmag.temperature import TemperatureModel
 
 FORMAT = "projmag-calibration"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2  # 2: the optional sensor-to-body alignment
 
 
 def _canonical(doc) -> bytes:
@@ -69,6 +70,7 @@ def build(cal: Calibration, exp, quality=None) -> dict:
         "inputs": inputs,
         "temperature_model": cal.temperature.to_dict(),
         "ellipsoid": ellipsoid,
+        "alignment": None if cal.alignment is None else cal.alignment.to_dict(),
         "quality": {
             "ellipsoid_residual_rms_nT": float(e.residual_rms),
             "ellipsoid_residual_max_nT": float(e.residual_max),
@@ -125,8 +127,11 @@ def read(path) -> tuple[Calibration, dict]:
         ellipsoid = dict(doc["ellipsoid"])
         if ellipsoid["condition_number"] is None:
             ellipsoid["condition_number"] = float("inf")
+        rotation = doc["alignment"]
         cal = Calibration(temperature=TemperatureModel.from_dict(doc["temperature_model"]),
-                          ellipsoid=EllipsoidFit.from_dict(ellipsoid))
+                          ellipsoid=EllipsoidFit.from_dict(ellipsoid),
+                          alignment=None if rotation is None
+                          else AlignmentResult.from_dict(rotation))
     except (KeyError, TypeError, ValueError) as exc:
         raise io.InputError(f"{path}: malformed calibration file ({exc!r})") from None
     return cal, doc
@@ -151,4 +156,6 @@ def canonical(cal: Calibration) -> Calibration:
     from memory and from a file identical bit for bit.
     """
     return Calibration(temperature=TemperatureModel.from_dict(cal.temperature.to_dict()),
-                       ellipsoid=EllipsoidFit.from_dict(cal.ellipsoid.to_dict()))
+                       ellipsoid=EllipsoidFit.from_dict(cal.ellipsoid.to_dict()),
+                       alignment=None if cal.alignment is None
+                       else AlignmentResult.from_dict(cal.alignment.to_dict()))

@@ -140,7 +140,7 @@ def _calibrate(args):
     _check_targets(args, [target], exp.input_paths().values())
     progress("fit temperature model and ellipsoid")
     with _named_warnings(exp.record_path("turntable")):
-        cal = calibration_file.canonical(pipeline.calibrate_experiment_checked(exp))
+        cal = calibration_file.canonical(pipeline.calibrate_experiment(exp, checked=True))
         progress("Table 3 after calibration")
         rep = pipeline.report(exp, cal, figures=False)
     quality = {"table3_after_percent": dict(zip(rep.table3["quantity"],
@@ -201,7 +201,7 @@ def _report(args):
     _check_targets(args, targets.values(), exp.input_paths().values())
     progress("fit temperature model and ellipsoid")
     with _named_warnings(exp.record_path("turntable")):
-        cal = calibration_file.canonical(pipeline.calibrate_experiment_checked(exp))
+        cal = calibration_file.canonical(pipeline.calibrate_experiment(exp, checked=True))
         rep = pipeline.report(exp, cal, figures=True, progress=progress)
     progress("render figures")
     quality = {"table3_after_percent": dict(zip(rep.table3["quantity"],

@@ -20,7 +20,8 @@ Tables and keys (unknown ones are refused, so a typo is an error, not a silent d
 * ``[positions]`` our chamber position name (``x_000`` ... ``z_min``) = their label.
 * ``[records]`` ``nan_policy`` = "refuse" (an error) or "drop" (rows dropped, counted).
 * ``[calibration]`` ``reference_temperature_C``, ``temperature_degree`` (1-3),
-  ``ellipsoid_method`` (a :data:`projmag.ellipsoid.METHODS` name).
+  ``ellipsoid_method`` (a :data:`projmag.ellipsoid.METHODS` name), ``align`` (true: estimate
+  the sensor-to-body rotation from the turntable's reference angles, a step the paper lacks).
 * ``[description]`` ``title``, ``notes``.
 """
 
@@ -53,11 +54,11 @@ KEYS = {
     "positions": {name: None for name in temperature.POSITIONS},
     "records": {"nan_policy": "refuse"},
     "calibration": {"reference_temperature_C": 20.0, "temperature_degree": 2,
-                    "ellipsoid_method": "paper"},
+                    "ellipsoid_method": "paper", "align": False},
     "description": {"title": "", "notes": ""},
 }
-#: The type of every key: "number" (int or float, finite, not bool), "int", "str", "names3"
-#: (a list of three strings).
+#: The type of every key: "number" (int or float, finite, not bool), "int", "str", "bool",
+#: "names3" (a list of three strings).
 TYPES = {
     "site": dict.fromkeys(KEYS["site"], "number"),
     "reference": {"field": "str", "total_nT": "number", "inclination_deg": "number",
@@ -68,7 +69,7 @@ TYPES = {
     "positions": dict.fromkeys(KEYS["positions"], "str"),
     "records": {"nan_policy": "str"},
     "calibration": {"reference_temperature_C": "number", "temperature_degree": "int",
-                    "ellipsoid_method": "str"},
+                    "ellipsoid_method": "str", "align": "bool"},
     "description": {"title": "str", "notes": "str"},
 }
 REFERENCE_CHOICES = ("igrf", "paper-table2", "explicit")
@@ -117,7 +118,7 @@ def default_path() -> Path:
 
 def _type_error(path, table, key, kind, value):
     expected = {"number": "a number", "int": "an integer", "str": "a text string",
-                "names3": "a list of three text strings"}[kind]
+                "bool": "true or false", "names3": "a list of three text strings"}[kind]
     found = f"{type(value).__name__} {value!r}"
     return io.InputError(f"{path}: [{table}] {key}: expected {expected}, found {found}")
 
@@ -129,6 +130,7 @@ def _check_type(path, table, key, value):
         and math.isfinite(v),
         "int": lambda v: isinstance(v, int) and not isinstance(v, bool),
         "str": lambda v: isinstance(v, str),
+        "bool": lambda v: isinstance(v, bool),
         "names3": lambda v: isinstance(v, list) and len(v) == 3
         and all(isinstance(x, str) for x in v),
     }[kind](value)
@@ -324,7 +326,9 @@ def _toml_value(value):
         return json.dumps(value, ensure_ascii=False).replace("\x7f", "\\u007f")
     if isinstance(value, list) and value and all(isinstance(v, str) for v in value):
         return "[" + ", ".join(_toml_value(v) for v in value) + "]"
-    if isinstance(value, bool) or not isinstance(value, int | float):
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if not isinstance(value, int | float):
         raise ValueError(f"cannot write {value!r} to an experiment file")
     return repr(value)
 

@@ -13,20 +13,25 @@ import numpy as np
 import pandas as pd
 
 from projmag import attitude, frames, io, metrics, temperature
+from projmag.alignment import AlignmentResult, estimate_alignment
 from projmag.ellipsoid import EllipsoidFit, fit_ellipsoid
 from projmag.geomag import ReferenceField
 
 
 @dataclass(frozen=True)
 class Calibration:
-    """A fitted calibration: Eq. (19) corrected = ellipsoid correction after temperature model."""
+    """A fitted calibration: Eq. (19) corrected = ellipsoid correction after temperature model,
+    then (optionally, beyond the paper) the sensor-to-body rotation estimated from reference
+    attitudes, which the sphere fit cannot see."""
 
     temperature: temperature.TemperatureModel
     ellipsoid: EllipsoidFit
+    alignment: AlignmentResult | None = None
 
     def apply(self, raw, temperature_C):
         """Calibrated body field (..., 3) nT from raw readings at temperature_C."""
-        return self.ellipsoid.apply(self.temperature.compensate(raw, temperature_C))
+        m = self.ellipsoid.apply(self.temperature.compensate(raw, temperature_C))
+        return m if self.alignment is None else self.alignment.apply(m)
 
 
 def readings(df: pd.DataFrame) -> np.ndarray:
@@ -39,12 +44,34 @@ def reference_attitude(df: pd.DataFrame):
 
 
 def calibrate(chamber: pd.DataFrame, turntable: pd.DataFrame, ref: ReferenceField,
-              method="paper", T0=20.0, degree=2) -> Calibration:
-    """Fit the temperature model on the chamber record, then the ellipsoid on the turntable."""
-    temp_model = temperature.fit_temperature_model(chamber, T0=T0, degree=degree)
-    compensated = temp_model.compensate(readings(turntable), turntable["temperature_C"].to_numpy())
-    fit = fit_ellipsoid(compensated, method=method, reference_magnitude=ref.total_nT)
-    return Calibration(temperature=temp_model, ellipsoid=fit)
+              method="paper", T0=20.0, degree=2, align=False, sources=None) -> Calibration:
+    """Fit the temperature model on the chamber record, then the ellipsoid on the turntable;
+    with ``align``, also the sensor-to-body rotation from the turntable's reference angles.
+
+    ``sources`` = (chamber file, turntable file): a fit the data cannot support is then an
+    :class:`projmag.io.InputError` naming the file, for the command line.
+    """
+    def failed(i, step, exc):
+        if sources is None:
+            return exc
+        return io.InputError(f"{sources[i]}: {step}: {exc}")
+
+    try:
+        temp_model = temperature.fit_temperature_model(chamber, T0=T0, degree=degree)
+    except ValueError as exc:
+        raise failed(0, "temperature fit", exc) from None
+    try:
+        compensated = temp_model.compensate(readings(turntable),
+                                            turntable["temperature_C"].to_numpy())
+        fit = fit_ellipsoid(compensated, method=method, reference_magnitude=ref.total_nT)
+        rotation = None
+        if align:
+            m_ref = frames.nav_to_body(ref.enu, *reference_attitude(turntable))
+            rotation = estimate_alignment(fit.apply(compensated), m_ref)
+    except ValueError as exc:
+        raise failed(1, "ellipsoid fit" if not align else "ellipsoid fit or alignment",
+                     exc) from None
+    return Calibration(temperature=temp_model, ellipsoid=fit, alignment=rotation)
 
 
 def evaluate(m_body, record: pd.DataFrame, ref: ReferenceField, pitch_hint=None) -> pd.DataFrame:
@@ -56,40 +83,24 @@ def evaluate(m_body, record: pd.DataFrame, ref: ReferenceField, pitch_hint=None)
                           valid=sol.valid)
 
 
-def calibrate_experiment_checked(exp) -> Calibration:
-    """:func:`calibrate_experiment`, a fit the data cannot support named by its record file."""
+def calibrate_experiment(exp, method=None, align=None, checked=False) -> Calibration:
+    """:func:`calibrate` with the experiment's own settings (``method``, ``align`` override
+    them); ``checked``: errors name the record files (see :func:`calibrate`)."""
     cal = exp.calibration_settings
-    chamber = exp.record_path("thermal_chamber")
-    turntable = exp.record_path("turntable")
-    try:
-        temp_model = temperature.fit_temperature_model(
-            exp.thermal_chamber, T0=cal["reference_temperature_C"],
-            degree=cal["temperature_degree"])
-    except ValueError as exc:
-        raise io.InputError(f"{chamber}: temperature fit: {exc}") from None
-    try:
-        compensated = temp_model.compensate(readings(exp.turntable),
-                                            exp.turntable["temperature_C"].to_numpy())
-        fit = fit_ellipsoid(compensated, method=cal["ellipsoid_method"],
-                            reference_magnitude=exp.reference.total_nT)
-    except ValueError as exc:
-        raise io.InputError(f"{turntable}: ellipsoid fit: {exc}") from None
-    return Calibration(temperature=temp_model, ellipsoid=fit)
-
-
-def calibrate_experiment(exp, method=None) -> Calibration:
-    """:func:`calibrate` with the experiment's own settings (``method`` overrides its fit)."""
-    cal = exp.calibration_settings
+    sources = None
+    if checked:
+        sources = (exp.record_path("thermal_chamber"), exp.record_path("turntable"))
     return calibrate(exp.thermal_chamber, exp.turntable, exp.reference,
                      method=method or cal["ellipsoid_method"],
-                     T0=cal["reference_temperature_C"], degree=cal["temperature_degree"])
+                     T0=cal["reference_temperature_C"], degree=cal["temperature_degree"],
+                     align=cal["align"] if align is None else align, sources=sources)
 
 
-def table3_before_after(exp, method=None) -> pd.DataFrame:
+def table3_before_after(exp, method=None, align=None) -> pd.DataFrame:
     """Table 3 on the turntable record: raw ("before") and calibrated ("after") readings."""
     record = exp.turntable
     before = evaluate(readings(record), record, exp.reference)
-    cal = calibrate_experiment(exp, method)
+    cal = calibrate_experiment(exp, method, align)
     after = evaluate(cal.apply(readings(record), record["temperature_C"].to_numpy()),
                      record, exp.reference)
     return pd.concat({"before": before, "after": after}, axis=1)
@@ -180,7 +191,7 @@ def report(exp, cal: Calibration | None = None, figures=True, progress=None) -> 
     step = progress or (lambda label: None)
     if cal is None:
         step("fit temperature model and ellipsoid")
-        cal = calibrate_experiment_checked(exp)
+        cal = calibrate_experiment(exp, checked=True)
     step("Table 3 before/after")
     record = exp.turntable
     raw = readings(record)
