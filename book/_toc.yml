@@ -33,6 +33,16 @@ parts:
       - file: notebooks/04_coordinate_frames
       - file: notebooks/05_attitude_solution
       - file: notebooks/06_table3_error_comparison
+  - caption: Beyond the paper
+    chapters:
+      - file: notebooks/07a_ellipsoid_fits_compared
+      - file: notebooks/07b_alignment_and_attitude
+  - caption: Your own data
+    chapters:
+      - file: notebooks/08_your_own_data
+  - caption: Appendix
+    chapters:
+      - file: notebooks/A1_benchmarks
   - caption: Reference
     chapters:
       - file: book/bibliography
