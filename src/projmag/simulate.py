@@ -410,3 +410,31 @@ def match_uncalibrated_errors(config: SimulationConfig | None = None, seed: int 
     sol = least_squares(residual, np.clip(p0, lo, hi), bounds=(lo, hi), diff_step=1e-3)
     best = errors_for(sol.x, rounded=True)
     return best, uncalibrated_errors(replace(config, errors=best), seed)
+
+
+def random_sensor_errors(rng, base: SensorErrorParams = DEFAULT_ERRORS) -> SensorErrorParams:
+    """A random sensor of the same kind: the twelve fields of :data:`MATCHED_FIELDS` drawn
+    independently and uniformly within their datasheet bounds, the rest kept from ``base``.
+
+    Gains (0.8-1.2), offsets (+/-50 000 nT), non-orthogonality (+/-3 deg) and installation
+    misalignment (+/-2 deg) of each axis are drawn from ``rng`` (a
+    ``numpy.random.Generator``) and rounded to the decimals of :data:`MATCHED_FIELDS`, as the
+    matcher rounds :data:`DEFAULT_ERRORS`; the temperature laws of Eq. (3), the noise and the
+    quantisation are those of ``base``. For Monte Carlo studies over sensors: where
+    :data:`DEFAULT_ERRORS` is one sensor chosen to resemble the paper's "before" column,
+    these are part-to-part variations within the same datasheet, not tuned to anything.
+    The draw order is fixed (fields in :data:`MATCHED_FIELDS` order, x, y, z each), so a
+    seeded generator gives the same sensor on every machine.
+    """
+    if not isinstance(rng, np.random.Generator):
+        raise ValueError(
+            f"rng: expected a numpy.random.Generator (numpy.random.default_rng(seed)), "
+            f"got {type(rng).__name__}"
+        )
+    if not isinstance(base, SensorErrorParams):
+        raise ValueError(f"base: expected a SensorErrorParams, got {type(base).__name__}")
+    values = {}
+    for name, ((lo, hi), decimals) in MATCHED_FIELDS.items():
+        drawn = np.clip(np.round(rng.uniform(lo, hi, size=3), decimals), lo, hi)
+        values[name] = tuple(float(v) for v in drawn)
+    return replace(base, **values)
