@@ -37,6 +37,7 @@ parts:
     chapters:
       - file: notebooks/07a_ellipsoid_fits_compared
       - file: notebooks/07b_alignment_and_attitude
+      - file: notebooks/07c_best_pipeline
   - caption: Your own data
     chapters:
       - file: notebooks/08_your_own_data
