@@ -356,5 +356,5 @@ def simulated_settings(config: simulate.SimulationConfig, seed: int) -> dict:
         "files": {"thermal_chamber": "thermal_chamber.csv", "turntable": "turntable.csv",
                   "flight": "flight.csv", "truth": "truth.json"},
         "calibration": {"reference_temperature_C": config.T0_C, "temperature_degree": 2,
-                        "ellipsoid_method": "paper"},
+                        "ellipsoid_method": "paper", "align": False},
     }
