@@ -61,8 +61,10 @@ def test_roll_error_map_with_inf_and_contours():
     np.divide(1.0, distance, out=gain, where=distance > 0)
     gain += 1.0
     assert np.isinf(gain).any()  # the singular point itself is infinite
-    fig = pa.roll_error_map(az, el, gain, (170.0, 50.0), cone_gain=1.2,
-                            pitch_gain=gain * 2, pitch_gain_level=3.0)
+    psi = np.rad2deg(np.arcsin(1.0 / gain))
+    fig = pa.roll_error_map(az, el, gain, (170.0, 50.0), psi, cone_deg=30.0,
+                            pitch_gain=gain * 2, pitch_gain_level=3.0,
+                            tracks={"a shot": ([0.0, 90.0], [10.0, 40.0])})
     assert_labelled(fig, 1)
     assert data_axes(fig)[0].get_legend() is not None
     assert len(fig.axes) == 2  # the colour bar

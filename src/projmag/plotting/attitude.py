@@ -49,42 +49,50 @@ def igrf_epochs(search, printed, crossings=None, epochs=None):
     return fig
 
 
-def roll_error_map(azimuth_deg, elevation_deg, gain, singular_deg, cone_gain=None,
-                   pitch_gain=None, pitch_gain_level=None):
-    """Roll-error gain 1/sin(psi) over launch azimuth and elevation, log colour scale.
+def roll_error_map(azimuth_deg, elevation_deg, values, singular_deg, psi_deg,
+                   colorbar_label="roll error gain 1/sin ψ (rad per unit σ_B/F)", cone_deg=5.0,
+                   pitch_gain=None, pitch_gain_level=None, tracks=None):
+    """A roll-error quantity over launch azimuth and elevation, log colour scale.
 
-    ``gain``: shape (len(elevation_deg), len(azimuth_deg)). ``singular_deg``: (azimuth,
-    elevation) of the spin axis along the field line, marked with a cross. ``cone_gain``: the
-    gain at the edge of the ``valid`` cone (1/sin 5 deg), drawn as a white contour.
-    ``pitch_gain`` with ``pitch_gain_level``: a dashed contour where the pitch gain exceeds
-    that level (the two pitch roots merge there).
+    ``values`` and ``psi_deg`` (the axis-field angle): shape (len(elevation_deg),
+    len(azimuth_deg)); ``values`` may be inf at the singular point. ``singular_deg``:
+    (azimuth, elevation) of the spin axis along the field line, marked with a cross. The
+    ``valid`` cone (``psi = cone_deg``) is a white contour, 2x and 4x it dashed.
+    ``pitch_gain`` with ``pitch_gain_level``: a dashed contour where the two pitch roots
+    merge. ``tracks``: {label: (azimuth_deg, elevation_deg)} trajectories drawn on top.
     """
-    fig, ax = new_figure(height=3.9)
-    gain = np.asarray(gain, dtype=float)
-    finite = gain[np.isfinite(gain)]
-    shown = np.where(np.isfinite(gain), gain, finite.max())
+    fig, ax = new_figure(height=4.2)
+    values = np.asarray(values, dtype=float)
+    finite = values[np.isfinite(values)]
+    shown = np.where(np.isfinite(values), values, finite.max())
     mesh = ax.pcolormesh(azimuth_deg, elevation_deg, shown, shading="auto", cmap="viridis",
-                         norm=LogNorm(vmin=1.0, vmax=max(100.0, float(finite.max()))))
-    fig.colorbar(mesh, ax=ax, label="roll error gain 1/sin ψ (rad per unit σ_B/F)")
-    handles = []
-    if cone_gain is not None:
-        cs = ax.contour(azimuth_deg, elevation_deg, shown, levels=[cone_gain], colors="white",
-                        linewidths=1.2)
-        handles.append((cs.legend_elements()[0][0], "ψ = 5°: edge of the valid cone"))
+                         norm=LogNorm(vmin=finite.min(), vmax=finite.max()))
+    fig.colorbar(mesh, ax=ax, label=colorbar_label)
+    cs = ax.contour(azimuth_deg, elevation_deg, psi_deg, levels=[cone_deg], colors="white",
+                    linewidths=1.4)
+    handles = [(cs.legend_elements()[0][0], f"ψ = {cone_deg:g}°: valid = False inside")]
+    rings = ax.contour(azimuth_deg, elevation_deg, psi_deg, levels=[2 * cone_deg, 4 * cone_deg],
+                       colors="white", linewidths=0.8, linestyles="--")
+    ax.clabel(rings, fmt=lambda v: f"ψ={v:g}°", fontsize=7)
     if pitch_gain is not None and pitch_gain_level is not None:
         pg = np.where(np.isfinite(pitch_gain), pitch_gain, 1e12)
-        cs = ax.contour(azimuth_deg, elevation_deg, pg, levels=[pitch_gain_level], colors="C1",
-                        linestyles="--", linewidths=1.0)
-        handles.append((cs.legend_elements()[0][0],
+        merge = ax.contour(azimuth_deg, elevation_deg, pg, levels=[pitch_gain_level],
+                           colors="C1", linestyles="--", linewidths=1.2)
+        handles.append((merge.legend_elements()[0][0],
                         f"pitch gain = {pitch_gain_level:g} (pitch roots merge)"))
+    for k, (label, (az, el)) in enumerate((tracks or {}).items()):
+        (line,) = ax.plot(az, el, color=f"C{k + 3}", linewidth=2.5)
+        handles.append((line, label))
     (marker,) = ax.plot(*singular_deg, marker="x", color="red", markersize=9, linestyle="none",
                         markeredgewidth=2)
     handles.append((marker, "spin axis along the field line"))
-    ax.legend([h for h, _ in handles], [t for _, t in handles], loc="lower left", fontsize=8,
-              framealpha=0.85)
+    ax.legend([h for h, _ in handles], [t for _, t in handles], loc="upper left", fontsize=7,
+              framealpha=0.85, facecolor="0.3", labelcolor="white", edgecolor="0.3")
     ax.set_xlabel("launch azimuth, clockwise from north (deg)")
     ax.set_ylabel("elevation (deg)")
     ax.set_xticks(np.arange(0, 361, 45))
+    ax.set_xlim(min(azimuth_deg), max(azimuth_deg))
+    ax.set_ylim(min(elevation_deg), max(elevation_deg))
     return fig
 
 

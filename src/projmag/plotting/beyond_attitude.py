@@ -9,7 +9,6 @@ nothing is computed here beyond what is needed to draw.
 import textwrap
 
 import numpy as np
-from matplotlib.colors import LogNorm
 
 from projmag.plotting import new_figure
 
@@ -112,54 +111,6 @@ def sensitivity(panels):
         ax.set_ylabel(panel["ylabel"])
         ax.grid(alpha=0.3, which="both")
         ax.legend(fontsize=7)
-    return fig
-
-
-def expected_roll_error_map(azimuth_deg, elevation_deg, roll_error_deg, singular_deg,
-                            cone_deg, psi_deg, pitch_gain=None, pitch_gain_level=None,
-                            tracks=None, sigma_label=""):
-    """Expected roll error (deg, log colour) over launch azimuth and elevation.
-
-    ``roll_error_deg``: (len(elevation), len(azimuth)). ``psi_deg``: the axis-field angle on
-    the same grid, contoured at ``cone_deg`` (the ``valid`` cone, white) and 2x, 4x it.
-    ``singular_deg``: (azimuth, elevation) of the spin axis along the field line.
-    ``pitch_gain`` with ``pitch_gain_level``: the pitch-error gain on the same grid, dashed
-    contour at that level (the two pitch roots merge inside it).
-    ``tracks``: {label: (azimuth_deg, elevation_deg)} trajectories drawn on top.
-    """
-    fig, ax = new_figure(height=4.2)
-    err = np.asarray(roll_error_deg, dtype=float)
-    finite = err[np.isfinite(err)]
-    shown = np.where(np.isfinite(err), err, finite.max())
-    mesh = ax.pcolormesh(azimuth_deg, elevation_deg, shown, shading="auto", cmap="viridis",
-                         norm=LogNorm(vmin=finite.min(), vmax=finite.max()))
-    fig.colorbar(mesh, ax=ax, label=f"expected roll error (deg){sigma_label}")
-    handles = []
-    cs = ax.contour(azimuth_deg, elevation_deg, psi_deg, levels=[cone_deg], colors="white",
-                    linewidths=1.4)
-    handles.append((cs.legend_elements()[0][0], f"ψ = {cone_deg:g}°: valid = False inside"))
-    cs2 = ax.contour(azimuth_deg, elevation_deg, psi_deg, levels=[2 * cone_deg, 4 * cone_deg],
-                     colors="white", linewidths=0.8, linestyles="--")
-    ax.clabel(cs2, fmt=lambda v: f"ψ={v:g}°", fontsize=7)
-    if pitch_gain is not None and pitch_gain_level is not None:
-        pg = np.where(np.isfinite(pitch_gain), pitch_gain, 1e12)
-        cs3 = ax.contour(azimuth_deg, elevation_deg, pg, levels=[pitch_gain_level], colors="C1",
-                         linestyles="--", linewidths=1.2)
-        handles.append((cs3.legend_elements()[0][0],
-                        f"pitch gain = {pitch_gain_level:g} (pitch roots merge)"))
-    for k, (label, (az, el)) in enumerate((tracks or {}).items()):
-        (line,) = ax.plot(az, el, color=f"C{k + 3}", linewidth=2.5)
-        handles.append((line, label))
-    (marker,) = ax.plot(*singular_deg, marker="x", color="red", markersize=9, linestyle="none",
-                        markeredgewidth=2)
-    handles.append((marker, "spin axis along the field line"))
-    ax.legend([h for h, _ in handles], [t for _, t in handles], loc="upper left", fontsize=7,
-              framealpha=0.85, facecolor="0.3", labelcolor="white", edgecolor="0.3")
-    ax.set_xlabel("launch azimuth, clockwise from north (deg)")
-    ax.set_ylabel("elevation (deg)")
-    ax.set_xticks(np.arange(0, 361, 45))
-    ax.set_xlim(0, 360)
-    ax.set_ylim(min(elevation_deg), max(elevation_deg))
     return fig
 
 
