@@ -42,9 +42,21 @@ def _check_nav(m_nav):
     return m_nav
 
 
-def _p_component(yaw, m_nav):
-    """P = sin(phi) M_xn + cos(phi) M_yn: the field along the horizontal shot direction."""
-    return np.sin(yaw) * m_nav[..., 0] + np.cos(yaw) * m_nav[..., 1]
+def _yaw_terms(yaw, m_nav):
+    """sin(phi), cos(phi) and P = sin(phi) M_xn + cos(phi) M_yn, the field along the
+    horizontal shot direction; computed once and shared by Eq. (27), (28) and psi."""
+    s, c = np.sin(yaw), np.cos(yaw)
+    return s, c, s * m_nav[..., 0] + c * m_nav[..., 1]
+
+
+def _roots(m_yb, p, m_zn):
+    """Both roots of Eq. (27) from P and M_zn; see :func:`pitch_roots`."""
+    r = np.hypot(p, m_zn)
+    ratio = m_yb / np.where(r > 0, r, 1.0)
+    has_root = (r > 0) & (np.abs(ratio) <= 1.0)
+    half_width = np.arccos(np.clip(ratio, -1.0, 1.0))
+    delta = np.arctan2(m_zn, p)
+    return wrap_pi(delta + half_width), wrap_pi(delta - half_width), has_root
 
 
 def pitch_roots(m_yb, yaw, m_nav):
@@ -57,15 +69,8 @@ def pitch_roots(m_yb, yaw, m_nav):
     """
     m_nav = _check_nav(m_nav)
     m_yb, yaw = np.asarray(m_yb, dtype=float), np.asarray(yaw, dtype=float)
-    p = _p_component(yaw, m_nav)
-    m_zn = m_nav[..., 2]
-    r = np.hypot(p, m_zn)
-    m_yb, p, m_zn, r = np.broadcast_arrays(m_yb, p, m_zn, r)
-    ratio = m_yb / np.where(r > 0, r, 1.0)
-    has_root = (r > 0) & (np.abs(ratio) <= 1.0)
-    half_width = np.arccos(np.clip(ratio, -1.0, 1.0))
-    delta = np.arctan2(m_zn, p)
-    return wrap_pi(delta + half_width), wrap_pi(delta - half_width), has_root
+    _, _, p = _yaw_terms(yaw, m_nav)
+    return _roots(m_yb, p, m_nav[..., 2])
 
 
 def printed_eq27(m_yb, yaw, m_nav):
@@ -74,7 +79,7 @@ def printed_eq27(m_yb, yaw, m_nav):
     NaN where the discriminant is negative and undefined where M_yb + P = 0.
     """
     m_nav = _check_nav(m_nav)
-    p = _p_component(np.asarray(yaw, dtype=float), m_nav)
+    _, _, p = _yaw_terms(np.asarray(yaw, dtype=float), m_nav)
     m_zn = m_nav[..., 2]
     m_yb = np.asarray(m_yb, dtype=float)
     with np.errstate(invalid="ignore", divide="ignore"):
@@ -87,7 +92,7 @@ def printed_eq27(m_yb, yaw, m_nav):
 def printed_rho(yaw, m_nav):
     """Eq. (29) as printed: rho = arctan(P / M_zn)."""
     m_nav = _check_nav(m_nav)
-    p = _p_component(np.asarray(yaw, dtype=float), m_nav)
+    _, _, p = _yaw_terms(np.asarray(yaw, dtype=float), m_nav)
     with np.errstate(divide="ignore", invalid="ignore"):
         return np.arctan(p / m_nav[..., 2])
 
@@ -112,10 +117,20 @@ def roll_from_field(m_body, yaw, pitch, m_nav):
     lose the quadrant (Table 1 tries to restore it, see ``printed_table1_tau``).
     """
     m_body, m_nav = _as_vectors("m_body", m_body), _check_nav(m_nav)
-    yaw, pitch = np.asarray(yaw, dtype=float), np.asarray(pitch, dtype=float)
-    x2 = np.cos(yaw) * m_nav[..., 0] - np.sin(yaw) * m_nav[..., 1]
-    z2 = np.cos(pitch) * m_nav[..., 2] - np.sin(pitch) * _p_component(yaw, m_nav)
-    return wrap_2pi(np.arctan2(x2, z2) - np.arctan2(m_body[..., 0], m_body[..., 2]))
+    pitch = np.asarray(pitch, dtype=float)
+    return _roll(m_body, _yaw_terms(np.asarray(yaw, dtype=float), m_nav), np.sin(pitch),
+                 np.cos(pitch), m_nav)
+
+
+def _roll(m_body, yaw_terms, sin_pitch, cos_pitch, m_nav):
+    """Eq. (28) from the shared terms; see :func:`roll_from_field`."""
+    s, c, p = yaw_terms
+    x2 = c * m_nav[..., 0] - s * m_nav[..., 1]
+    z2 = cos_pitch * m_nav[..., 2] - sin_pitch * p
+    roll = np.arctan2(x2, z2) - np.arctan2(m_body[..., 0], m_body[..., 2])
+    # a difference of two atan2 lies in [-2 pi, 2 pi]: wrap_2pi without np.mod
+    roll = np.where(roll < 0, roll + TWO_PI, roll)
+    return np.where(roll >= TWO_PI, 0.0, roll)
 
 
 def printed_table1_tau(m_xb, m_zb):
@@ -142,17 +157,16 @@ def printed_table1_tau(m_xb, m_zb):
     return np.select(conditions, choices, default=np.nan)
 
 
-def _axis_nav(yaw, pitch):
-    """Body y (spin) axis in ENU: the middle row of Eq. (23)."""
-    return np.stack([np.cos(pitch) * np.sin(yaw), np.cos(pitch) * np.cos(yaw), np.sin(pitch)], -1)
+def _axis_field_angle(p, sin_pitch, cos_pitch, m_nav):
+    """Angle psi between the spin axis and the field line, folded to [0, pi/2].
 
-
-def _axis_field_angle(yaw, pitch, m_nav):
-    """Angle between the spin axis and the field line, folded to [0, pi/2]."""
-    axis = _axis_nav(yaw, pitch)
-    along = np.abs(np.sum(axis * m_nav, axis=-1))
-    across = np.linalg.norm(np.cross(axis, m_nav), axis=-1)
-    return np.arctan2(across, along)
+    The body y (spin) axis in ENU is the middle row of Eq. (23),
+    (cos(theta) sin(phi), cos(theta) cos(phi), sin(theta)), a unit vector: its component
+    along m_n is a = cos(theta) P + sin(theta) M_zn, the rest sqrt(F^2 - a^2).
+    """
+    along = cos_pitch * p + sin_pitch * m_nav[..., 2]
+    across2 = np.sum(m_nav * m_nav, axis=-1) - along * along
+    return np.arctan2(np.sqrt(np.maximum(across2, 0.0)), np.abs(along))
 
 
 @dataclass(frozen=True)
@@ -208,9 +222,10 @@ def _check_min_angle(min_axis_field_angle):
     return min_angle
 
 
-def _finish(m_body, yaw, m_nav, pitch, has_root, finite, min_angle, warn, stacklevel):
-    roll = roll_from_field(m_body, yaw, pitch, m_nav)
-    psi = _axis_field_angle(yaw, pitch, m_nav)
+def _finish(m_body, yaw_terms, m_nav, pitch, has_root, finite, min_angle, warn, stacklevel):
+    sin_pitch, cos_pitch = np.sin(pitch), np.cos(pitch)
+    roll = _roll(m_body, yaw_terms, sin_pitch, cos_pitch, m_nav)
+    psi = _axis_field_angle(yaw_terms[2], sin_pitch, cos_pitch, m_nav)
     valid = has_root & finite & (psi >= min_angle)
     if warn:
         _warn_singular(psi, has_root, finite, min_angle, stacklevel + 1)
@@ -242,14 +257,15 @@ def solve_attitude(
     shape = _broadcast_shape(shape, "m_nav", m_nav.shape[:-1], "m_body[..., 0] and yaw")
     shape = _broadcast_shape(shape, "pitch_hint", hint.shape, "m_body[..., 0], yaw and m_nav")
     m_body = np.broadcast_to(m_body, (*shape, 3))
-    m_nav = np.broadcast_to(m_nav, (*shape, 3))
     yaw, hint = np.broadcast_to(yaw, shape), np.broadcast_to(hint, shape)
 
-    plus, minus, has_root = pitch_roots(m_body[..., 1], yaw, m_nav)
+    # m_nav is not broadcast: a (3,) reference field enters as three scalars
+    yaw_terms = _yaw_terms(yaw, m_nav)
+    plus, minus, has_root = _roots(m_body[..., 1], yaw_terms[2], m_nav[..., 2])
     take_plus = np.abs(wrap_pi(plus - hint)) <= np.abs(wrap_pi(minus - hint))
     pitch = np.where(take_plus, plus, minus)
     finite = np.all(np.isfinite(m_body), axis=-1) & np.isfinite(yaw) & np.isfinite(hint)
-    return _finish(m_body, yaw, m_nav, pitch, has_root, finite, min_angle, warn, 2)
+    return _finish(m_body, yaw_terms, m_nav, pitch, has_root, finite, min_angle, warn, 2)
 
 
 PREDICTORS = ("previous", "linear", "printed")
@@ -369,8 +385,8 @@ def solve_attitude_series(
     if m_nav.shape not in ((3,), (n, 3)):
         raise ValueError(f"m_nav: expected shape (3,) or ({n}, 3), got {m_nav.shape}")
     yaw = np.broadcast_to(yaw, (n,))
-    m_nav = np.broadcast_to(m_nav, (n, 3))
-    plus, minus, has_root = pitch_roots(m_body[:, 1], yaw, m_nav)
+    yaw_terms = _yaw_terms(yaw, m_nav)
+    plus, minus, has_root = _roots(m_body[:, 1], yaw_terms[2], m_nav[..., 2])
     finite = np.all(np.isfinite(m_body), axis=-1) & np.isfinite(yaw)
     rho = printed_rho(yaw, m_nav) if predictor == "printed" else None
     # a non-finite sample carries the last finite sample's roots, so it keeps the state
@@ -380,7 +396,7 @@ def solve_attitude_series(
     fill_m = np.where(last >= 0, minus[np.maximum(last, 0)], float(p0))
     choice = series_root_choice(fill_p, fill_m, p0, predictor=predictor, rho=rho)
     pitch = np.where(choice == 0, plus, minus)
-    return _finish(m_body, yaw, m_nav, pitch, has_root, finite, min_angle, warn, 2)
+    return _finish(m_body, yaw_terms, m_nav, pitch, has_root, finite, min_angle, warn, 2)
 
 
 def roll_error_gain(yaw, pitch, m_nav):
@@ -390,7 +406,9 @@ def roll_error_gain(yaw, pitch, m_nav):
     F sin(psi), so sigma_roll ~ sigma_B / (F sin psi); infinite with the axis on the field.
     """
     m_nav = _check_nav(m_nav)
-    psi = _axis_field_angle(np.asarray(yaw, dtype=float), np.asarray(pitch, dtype=float), m_nav)
+    pitch = np.asarray(pitch, dtype=float)
+    _, _, p = _yaw_terms(np.asarray(yaw, dtype=float), m_nav)
+    psi = _axis_field_angle(p, np.sin(pitch), np.cos(pitch), m_nav)
     with np.errstate(divide="ignore", over="ignore"):
         return 1.0 / np.sin(psi)
 
@@ -404,7 +422,7 @@ def pitch_error_gain(yaw, pitch, m_nav):
     """
     m_nav = _check_nav(m_nav)
     yaw, pitch = np.asarray(yaw, dtype=float), np.asarray(pitch, dtype=float)
-    p = _p_component(yaw, m_nav)
+    _, _, p = _yaw_terms(yaw, m_nav)
     slope = np.abs(-p * np.sin(pitch) + m_nav[..., 2] * np.cos(pitch))
     with np.errstate(divide="ignore", over="ignore"):
         return np.linalg.norm(m_nav, axis=-1) / slope

@@ -44,8 +44,8 @@ Methods (``fit_ellipsoid(method=...)``):
     only on rotation invariants of ``E`` and is homogeneous, so this fit is invariant to
     the internal similarity scaling below.
 ``"ml"``
-    Geometric / maximum-likelihood refinement by ``scipy.optimize.least_squares`` (trf,
-    analytic Jacobian) of the centre (3) and the 6 free entries of a symmetric ``W``,
+    Geometric / maximum-likelihood refinement by Levenberg-Marquardt (analytic Jacobian,
+    :func:`_ml_refine`) of the centre (3) and the 6 free entries of a symmetric ``W``,
     started from the li-griffiths result. The residual is ``|W (y_i - c)| - F`` divided by
     its gradient norm with respect to ``y_i``, ``g_i = |W^2 (y_i - c)| / |W (y_i - c)|``
     (Sampson's first-order orthogonal distance in sensor space, nT), so the fit is the
@@ -55,8 +55,8 @@ Methods (``fit_ellipsoid(method=...)``):
     (60 deg cap, 200 nT), the normalised one better. When ``reference_magnitude`` is
     given, ``F`` is fixed to it. Otherwise ``(W, F)`` has a scale gauge (``(a W, a F)`` fit
     equally well): ``F`` is held at the li-griffiths estimate during the optimisation and
-    the result is rescaled afterwards to ``det(W) = 1``. The Jacobian is an N x 9 array:
-    unlike the algebraic methods, ``"ml"`` holds O(9 N) floats (use a subsample for 1e7).
+    the result is rescaled afterwards to ``det(W) = 1``. ``J^T J`` and ``J^T r`` are
+    accumulated in chunks of :data:`CHUNK_ROWS` rows, so the memory does not grow with N.
 ``"sphere"``, ``"diagonal"``
     Reduced models by linear least squares on reduced design matrices: sphere
     ``x^2 + y^2 + z^2 + 2px + 2qy + 2rz + d = 0`` (``W = s I``, hard iron only), diagonal
@@ -81,7 +81,6 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.optimize import least_squares
 
 from projmag.errors import CalibrationError
 
@@ -163,8 +162,10 @@ class EllipsoidFit:
     residual_rms, residual_max : of ``|W (y - c)| - F`` on the fitted samples, nT.
     magnitude_spread : std / mean of ``|W (y - c)|`` on the fitted samples.
     n_samples : samples fitted. notes : what was decided and why.
-    converged : True for the closed-form methods; least_squares' success for ``"ml"``.
-    n_iterations : Jacobian evaluations (trf iterations) for ``"ml"``, else None.
+    converged : True for the closed-form methods; for ``"ml"`` whether Levenberg-Marquardt
+        met its stopping test (:data:`ML_FTOL`, :data:`ML_XTOL`).
+    n_iterations : Jacobian evaluations (Levenberg-Marquardt iterations) for ``"ml"``,
+        else None.
     """
 
     center: np.ndarray
@@ -357,9 +358,10 @@ def _check_samples(samples):
     if arr.ndim < 2 or arr.shape[-1] != 3:
         raise ValueError(f"samples: expected shape (N, 3) or (..., 3) in nT, got {arr.shape}")
     arr = arr.reshape(-1, 3)
-    if not np.all(np.isfinite(arr)):
+    if not np.isfinite(arr.sum()):  # O(1) memory; the rows are counted only on failure
         bad = int(np.count_nonzero(~np.all(np.isfinite(arr), axis=1)))
-        raise CalibrationError(f"samples: {bad} of {arr.shape[0]} rows contain NaN or inf")
+        if bad:  # else only the sum overflowed
+            raise CalibrationError(f"samples: {bad} of {arr.shape[0]} rows contain NaN or inf")
     if arr.shape[0] < MIN_SAMPLES:
         raise CalibrationError(
             f"samples: {arr.shape[0]} samples, the 10-coefficient quadric of Eq. (10) needs "
@@ -373,35 +375,76 @@ def _chunks(n, chunk):
         yield slice(start, min(start + chunk, n))
 
 
+def _chunk_buffer(n, chunk, columns):
+    """One reusable chunk buffer, Fortran order: contiguous columns, long inner loops."""
+    return np.empty((min(chunk, n), columns), order="F")
+
+
+def _subtract_into(block, centre, out):
+    """``out = block - centre`` for a (k, 3) block, column by column (broadcasting the (3,)
+    centre over a C-order block would run numpy's inner loop three elements at a time)."""
+    for j in range(3):
+        np.subtract(block[:, j], centre[j], out=out[:, j])
+    return out
+
+
 def _moments(y, chunk):
-    """Mean and covariance of the samples, chunked (two passes)."""
+    """Mean and covariance of the samples, chunked, in one pass about a pilot centre.
+
+    The pilot (mean of the first chunk) keeps the sums of ``d = y - pilot`` small, so
+    ``cov = sum(d d^T) / n - m m^T`` with ``m = mean(d)`` does not cancel.
+    """
     n = y.shape[0]
+    pilot = np.array([y[:chunk, j].mean() for j in range(3)])  # by column: long loops
     total = np.zeros(3)
+    scatter = np.zeros((3, 3))
+    buf = _chunk_buffer(n, chunk, 3)
     for sl in _chunks(n, chunk):
-        total += y[sl].sum(axis=0)
-    mu = total / n
-    cov = np.zeros((3, 3))
-    for sl in _chunks(n, chunk):
-        d = y[sl] - mu
-        cov += d.T @ d
-    return mu, cov / n
+        d = _subtract_into(y[sl], pilot, buf[: sl.stop - sl.start])
+        total += d.sum(axis=0)
+        scatter += d.T @ d
+    m = total / n
+    return pilot + m, scatter / n - np.outer(m, m)
+
+
+_DESIGN_FACTORS = np.array([1.0, 1.0, 1.0, 2.0, 2.0, 2.0, 2.0, 2.0, 2.0, 1.0])
+"""The factors of the columns of Eq. (14) over the plain monomials of :func:`_monomials`."""
+
+
+def _monomials(M):
+    """Complete ``M`` (n, 10), whose columns 6-8 hold ``u = [x, y, z]``, to the monomials
+    ``[x^2, y^2, z^2, xy, xz, yz, x, y, z, 1]``: the columns of Eq. (14) without their
+    factors :data:`_DESIGN_FACTORS`."""
+    x, y, z = M[:, 6], M[:, 7], M[:, 8]
+    for j, (a, b) in enumerate(((x, x), (y, y), (z, z), (x, y), (x, z), (y, z))):
+        np.multiply(a, b, out=M[:, j])
+    M[:, 9] = 1.0
+    return M
 
 
 def _design(u):
     """Eq. (14): rows ``[x^2, y^2, z^2, 2xy, 2xz, 2yz, 2x, 2y, 2z, 1]``."""
-    x, y, z = u[:, 0], u[:, 1], u[:, 2]
-    return np.column_stack(
-        [x * x, y * y, z * z, 2 * x * y, 2 * x * z, 2 * y * z, 2 * x, 2 * y, 2 * z, np.ones_like(x)]
-    )
+    M = np.empty((u.shape[0], 10), order="F")
+    M[:, 6:9] = u
+    return _monomials(M) * _DESIGN_FACTORS
 
 
 def _normal_matrix(y, mu, s, chunk):
-    """``D^T D`` of Eq. (15) in normalised coordinates, accumulated ``chunk`` rows at a time."""
+    """``D^T D`` of Eq. (15) in normalised coordinates, accumulated ``chunk`` rows at a time.
+
+    Each chunk's monomials go into one preallocated buffer; the factors of Eq. (14) are
+    powers of 2, applied exactly to the sum afterwards (``S_jk L_j L_k``).
+    """
+    n = y.shape[0]
+    buf = _chunk_buffer(n, chunk, 10)
     S = np.zeros((10, 10))
-    for sl in _chunks(y.shape[0], chunk):
-        D = _design((y[sl] - mu) / s)
-        S += D.T @ D
-    return S
+    for sl in _chunks(n, chunk):
+        M = buf[: sl.stop - sl.start]
+        u = _subtract_into(y[sl], mu, M[:, 6:9])
+        u /= s
+        M = _monomials(M)
+        S += M.T @ M
+    return S * np.outer(_DESIGN_FACTORS, _DESIGN_FACTORS)
 
 
 def _quadric_to_nT(xi_u, mu, s):
@@ -417,16 +460,33 @@ def _quadric_to_nT(xi_u, mu, s):
     return xi
 
 
+def _corrected_norm(d, W, out):
+    """``|W d|`` for the rows of ``d`` (n, 3) into ``out`` (n,), by multiply-adds on the
+    columns: a threaded BLAS ``(n, 3) @ (3, 3)`` can stall for tens of ms under load."""
+    x, y, z = d[:, 0], d[:, 1], d[:, 2]
+    out[:] = 0.0
+    for w in W:  # the three rows of W: v = (W d)_i, accumulated in place
+        v = w[0] * x
+        v += w[1] * y
+        v += w[2] * z
+        v *= v
+        out += v
+    return np.sqrt(out, out=out)
+
+
 def _residual_stats(y, center, W, F, chunk):
     """rms and max of r = |W (y - c)| - F, and std/mean of |W (y - c)|, chunked."""
     n = y.shape[0]
     s1 = s2 = 0.0
     rmax = 0.0
+    buf = _chunk_buffer(n, chunk, 4)  # y - c, then |W (y - c)|
     for sl in _chunks(n, chunk):
-        r = np.linalg.norm((y[sl] - center) @ W.T, axis=1) - F
-        s1 += r.sum()
-        s2 += (r * r).sum()
-        rmax = max(rmax, float(np.abs(r).max()))
+        b = buf[: sl.stop - sl.start]
+        rk = _corrected_norm(_subtract_into(y[sl], center, b[:, :3]), W, b[:, 3])
+        rk -= F
+        s1 += rk.sum()
+        s2 += (rk * rk).sum()
+        rmax = max(rmax, float(np.abs(rk).max()))
     mean_r = s1 / n
     std = np.sqrt(max(s2 / n - mean_r * mean_r, 0.0))  # std of r = std of |W (y - c)|
     return float(np.sqrt(s2 / n)), rmax, float(std / (F + mean_r))
@@ -553,10 +613,19 @@ def _unpack(theta):
 
 
 def _sym_pairs(a, b):
-    """For each triu (j, k): a_j b_k + a_k b_j off the diagonal, a_j b_j on it; (n, 6)."""
-    ab = a[:, _IU[0]] * b[:, _IU[1]]
-    ba = a[:, _IU[1]] * b[:, _IU[0]]
-    return np.where(_OFF, ab + ba, ab)
+    """For each triu (j, k): a_j b_k + a_k b_j off the diagonal, a_j b_j on it; (3, n) -> (6, n)."""
+    out = a[_IU[0]] * b[_IU[1]]
+    out[_OFF] += a[_IU[1][_OFF]] * b[_IU[0][_OFF]]
+    return out
+
+
+def _times(W, a):
+    """``W a`` for the columns of ``a`` (3, n), without BLAS (see :func:`_corrected_norm`)."""
+    return np.einsum("jk,kn->jn", W, a)
+
+
+def _column_norms(a):
+    return np.sqrt(np.einsum("jn,jn->n", a, a))
 
 
 def _residuals(u, h, W, Fu):
@@ -567,47 +636,113 @@ def _residuals(u, h, W, Fu):
     return (n - Fu) / g
 
 
+def _jacobian_and_residuals(u, h, W, Fu):
+    """Analytic d r_i / d [h, W[triu]] of :func:`_residuals` (rows 0-8) and r_i (row 9), as
+    one (10, n) array; ``u`` is (n, 3), best in Fortran order (then no copy is made).
+
+    With d = u - h, v = W d, p = W v, q = W p, n = |v|, g = |p| / n and rho = n - F:
+    dn = [-p, sym(v, d)] / n, p^T dp = [-W q, sym(p, v) + sym(q, d)],
+    dg = p^T dp / (|p| n) - (|p| / n^2) dn, and dr = dn / g - (rho / g^2) dg, i.e.
+    dr = ((n + rho) / (|p| n)) (n dn) - (rho n / |p|^3) p^T dp.
+    """
+    d = np.ascontiguousarray((u - h).T)  # (3, n)
+    v = _times(W, d)  # W d
+    p = _times(W, v)  # W^2 d
+    q = _times(W, p)  # W^3 d
+    n = _column_norms(v)
+    n = np.where(n > 0, n, np.finfo(float).tiny)
+    pn = _column_norms(p)
+    rho = n - Fu
+    out = np.empty((10, d.shape[1]))
+    out[:3] = -p  # n dn
+    out[3:9] = _sym_pairs(v, d)
+    out[:9] *= (n + rho) / (pn * n)
+    pdp = np.concatenate([-_times(W, q), _sym_pairs(p, v) + _sym_pairs(q, d)])  # p^T dp
+    out[:9] -= (rho * n / pn**3) * pdp
+    out[9] = rho * n / pn  # r = rho / g
+    return out
+
+
 def _jacobian(u, h, W, Fu):
     """Analytic d r_i / d [h, W[triu]] of :func:`_residuals`; (n, 9)."""
-    d = u - h
-    v = d @ W.T  # W d
-    p = v @ W.T  # W^2 d
-    q = p @ W.T  # W^3 d
-    n = np.linalg.norm(v, axis=1)
-    n = np.where(n > 0, n, np.finfo(float).tiny)
-    pn = np.linalg.norm(p, axis=1)
-    g = pn / n
-    rho = n - Fu
-    dn = np.empty((u.shape[0], 9))
-    dn[:, :3] = -p / n[:, None]
-    dn[:, 3:] = _sym_pairs(v, d) / n[:, None]
-    pdp = np.empty((u.shape[0], 9))  # p^T dp
-    pdp[:, :3] = -q @ W.T  # -(W^2 p)
-    pdp[:, 3:] = _sym_pairs(p, v) + _sym_pairs(q, d)
-    dg = pdp / (pn * n)[:, None] - (pn / n**2)[:, None] * dn
-    return dn / g[:, None] - (rho / g**2)[:, None] * dg
+    return _jacobian_and_residuals(u, h, W, Fu)[:9].T
 
 
-def _ml_refine(u, h0, W0, Fu, max_nfev=200):
-    """least_squares on the Sampson residuals over h (3) and symmetric W (6), normalised."""
+def _normalised(y, mu, s, chunk):
+    """``u = (y - mu) / s``, ``chunk`` rows at a time, in one reused buffer."""
+    buf = _chunk_buffer(y.shape[0], chunk, 3)
+    for sl in _chunks(y.shape[0], chunk):
+        u = _subtract_into(y[sl], mu, buf[: sl.stop - sl.start])
+        u /= s
+        yield u
 
-    def fun(theta):
-        h, W = _unpack(theta)
-        return _residuals(u, h, W, Fu)
 
-    def jac(theta):
-        h, W = _unpack(theta)
-        return _jacobian(u, h, W, Fu)
+def _gauss_newton_terms(y, mu, s, theta, Fu, chunk):
+    """Sum of squared residuals, ``J^T J`` (9, 9) and ``J^T r`` (9,) at ``theta``, chunked."""
+    h, W = _unpack(theta)
+    M = np.zeros((10, 10))  # [J r]^T [J r]: one BLAS call per chunk
+    for u in _normalised(y, mu, s, chunk):
+        Jr = _jacobian_and_residuals(u, h, W, Fu)
+        M += Jr @ Jr.T
+    return M[9, 9], M[:9, :9], M[:9, 9]
 
-    theta0 = np.concatenate([h0, W0[_IU]])
-    res = least_squares(
-        fun, theta0, jac=jac, method="trf", x_scale="jac", ftol=1e-13, xtol=1e-13, gtol=1e-13,
-        max_nfev=max_nfev,
-    )
-    h, W = _unpack(res.x)
-    J = res.jac
-    cond = float(np.linalg.cond(J.T @ J))
-    return h, W, res, cond
+
+ML_FTOL = 1e-16
+"""``"ml"`` stops when the Gauss-Newton step is predicted to lower the sum of squares by
+less than this fraction of it (``-(J^T r)^T delta``, free of the rounding noise of a
+difference of two sums); that step is then taken undamped as the last one, whatever the
+rounding noise of the new sum of squares."""
+
+ML_XTOL = 1e-12
+"""``"ml"`` also stops when the Gauss-Newton step changes the parameters (O(1) in the
+normalised coordinates) by less than this, relative: noise-free data, where the sum of
+squares itself is at the rounding level."""
+
+
+def _ml_refine(y, mu, s, h0, W0, Fu, chunk, max_iterations=200):
+    """Levenberg-Marquardt on the Sampson residuals over h (3) and symmetric W (6), normalised.
+
+    Each iteration accumulates ``J^T J`` and ``J^T r`` over the samples ``chunk`` rows at a
+    time (memory constant in N) and solves the 9 x 9 damped normal equations
+    ``(J^T J + lambda diag(J^T J)) delta = -J^T r``; a step is taken unless it raises the
+    sum of squares by more than the rounding error of that sum (N eps rss), and lambda
+    follows the ratio of the actual to the predicted decrease (Nielsen's rule, Madsen,
+    Nielsen & Tingleff 2004). Stops by :data:`ML_FTOL` or :data:`ML_XTOL` (converged), or
+    when the damping leaves no step (not converged).
+    Returns h, W, cond(J^T J) at the solution, converged, Jacobian evaluations.
+    """
+    theta = np.concatenate([h0, W0[_IU]])
+    rss, JTJ, JTr = _gauss_newton_terms(y, mu, s, theta, Fu, chunk)
+    rounding = y.shape[0] * np.finfo(float).eps  # bound on the relative error of rss
+    lam, nu, n_jac, converged = 1e-6, 2.0, 1, False
+    while n_jac < max_iterations:
+        negligible = ML_XTOL * (ML_XTOL + np.linalg.norm(theta))
+        try:
+            gauss_newton = np.linalg.solve(JTJ, -JTr)
+            if np.linalg.norm(gauss_newton) <= negligible:
+                converged = True
+                break
+            last = -JTr @ gauss_newton <= ML_FTOL * rss
+            step = gauss_newton if last else np.linalg.solve(
+                JTJ + lam * np.diag(np.diag(JTJ)), -JTr)
+        except np.linalg.LinAlgError:
+            break
+        if np.linalg.norm(step) <= negligible:
+            break
+        predicted = -(2.0 * JTr + JTJ @ step) @ step  # decrease of rss by the linear model
+        terms = _gauss_newton_terms(y, mu, s, theta + step, Fu, chunk)
+        n_jac += 1
+        gain = (rss - terms[0]) / predicted
+        if terms[0] <= rss * (1.0 + rounding) or (last and np.isfinite(terms[0])):
+            theta, (rss, JTJ, JTr) = theta + step, terms
+            lam, nu = lam * max(1.0 / 3.0, 1.0 - (2.0 * gain - 1.0) ** 3), 2.0
+        else:
+            lam, nu = lam * nu, 2.0 * nu
+        if last:
+            converged = True
+            break
+    h, W = _unpack(theta)
+    return h, W, float(np.linalg.cond(JTJ)), converged, n_jac
 
 
 # Columns of the 9-column Jacobian that each model's parameters map to.
@@ -630,12 +765,11 @@ def _predicted_std(y, mu, s, center, W, F, model, chunk):
     h = (center - mu) / s
     N = np.zeros((k, k))
     rss = 0.0
-    for sl in _chunks(y.shape[0], chunk):
-        u = (y[sl] - mu) / s
-        J = _jacobian(u, h, W, F / s) @ P
-        N += J.T @ J
-        r = _residuals(u, h, W, F / s)
-        rss += r @ r
+    for u in _normalised(y, mu, s, chunk):
+        Jr = _jacobian_and_residuals(u, h, W, F / s)
+        JT = P.T @ Jr[:9]
+        N += JT @ JT.T
+        rss += Jr[9] @ Jr[9]
     sigma2 = rss / max(y.shape[0] - k, 1)
     try:
         cov = sigma2 * np.linalg.inv(N)
@@ -743,19 +877,19 @@ def fit_ellipsoid(samples, method="paper", reference_magnitude=None, *, _chunk_r
     if method == "ml":
         xi_u, _, _ = _fit_li_griffiths(S)
         center0, W0, F0 = _from_xi(xi_u, mu, s, F_ref)
-        u = (y - mu) / s
-        h, W, res, cond = _ml_refine(u, (center0 - mu) / s, W0, F0 / s)
+        h, W, cond, converged, n_jac = _ml_refine(y, mu, s, (center0 - mu) / s, W0, F0 / s, chunk)
         center = mu + s * h
         F = F0
-        notes = [f"ml: least_squares trf, analytic Jacobian, status {res.status}, "
-                 f"nfev {res.nfev}, njev {res.njev}, started from li-griffiths"]
+        notes = [f"ml: Levenberg-Marquardt, analytic Jacobian, J^T J accumulated in chunks, "
+                 f"{n_jac} Jacobian evaluations, "
+                 f"{'converged' if converged else 'NOT converged'}, started from li-griffiths"]
         if F_ref is None:
             a = np.linalg.det(W) ** (1.0 / 3.0)
             W, F = W / a, F0 / a
             notes.append("F free: held at the li-griffiths estimate, then rescaled to det(W) = 1")
         return _finish(
             y, center, W, F, method, "full", None, cond, base_notes + tuple(notes), chunk,
-            converged=bool(res.success), n_iterations=int(res.njev),
+            converged=converged, n_iterations=n_jac,
         )
 
     # auto
