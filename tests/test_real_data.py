@@ -8,6 +8,7 @@ import pytest
 
 from projmag import real_data
 from projmag.ellipsoid import fit_ellipsoid
+from projmag.errors import CalibrationWarning
 
 FOLDER = real_data.default_folder()
 needs_files = pytest.mark.skipif(
@@ -96,3 +97,12 @@ def test_xio_paper_fit_is_not_an_ellipsoid():
     table = real_data.compare_fits(x, ("paper", "li-griffiths"))
     assert "not an ellipsoid" in table.loc["paper", "error"]
     assert table.loc["li-griffiths", "model"] == "full"
+
+
+@needs_files
+def test_xio_ml_full_fit_does_not_converge_and_says_so():
+    x = real_data.load_xio() * 1e3
+    with pytest.warns(CalibrationWarning, match="did not converge"):
+        fit = fit_ellipsoid(x, "ml")
+    assert not fit.converged
+    assert any("NOT converged" in n for n in fit.notes)

@@ -78,11 +78,12 @@ N x 10 matrix.
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from projmag.errors import CalibrationError
+from projmag.errors import CalibrationError, CalibrationWarning
 
 __all__ = [
     "CHUNK_ROWS",
@@ -887,6 +888,11 @@ def fit_ellipsoid(samples, method="paper", reference_magnitude=None, *, _chunk_r
             a = np.linalg.det(W) ** (1.0 / 3.0)
             W, F = W / a, F0 / a
             notes.append("F free: held at the li-griffiths estimate, then rescaled to det(W) = 1")
+        if not converged:
+            warnings.warn(f"ml fit did not converge in {n_jac} Jacobian evaluations (condition "
+                          f"number {cond:.3g}): the data may not determine a full 3x3 fit; "
+                          "check the coverage, or use method='auto'", CalibrationWarning,
+                          stacklevel=2)
         return _finish(
             y, center, W, F, method, "full", None, cond, base_notes + tuple(notes), chunk,
             converged=converged, n_iterations=n_jac,
