@@ -53,12 +53,6 @@ FULL_NS = (10**3, 10**4, 10**5, 10**6, 10**7)
 
 #: Per-benchmark largest N, with the reason it is capped (None: no cap below --max-n).
 CAPS = {
-    "fit_ellipsoid[ml]": (
-        10**6,
-        "the ML refinement holds u (N x 3) and the N x 9 Jacobian of least_squares "
-        "(documented in ellipsoid.py: O(9 N) floats); at 10^7 that is > 1 GB and tens of "
-        "seconds per call, so it is benchmarked to 10^6 (target: 10^5 under 1 s)",
-    ),
     "fit_ellipsoid[auto]": (
         10**6,
         "auto fits three models and runs three chunked Gauss-Newton passes (Jacobian per "

@@ -14,6 +14,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from conftest import small_experiment
 from projmag import __version__, calibration_file, cli, experiment, io, pipeline, simulate
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -33,15 +34,9 @@ def run(capsys, *argv):
 @pytest.fixture(scope="module")
 def small(tmp_path_factory):
     """The shipped experiment without the flight record (faster), every 2nd turntable row."""
-    folder = tmp_path_factory.mktemp("small") / "exp"
-    folder.mkdir()
-    shutil.copy(DATA / "thermal_chamber.csv", folder)
-    lines = (DATA / "turntable.csv").read_text().splitlines()
-    (folder / "turntable.csv").write_text("\n".join(lines[:1] + lines[1::2]) + "\n")
     text = (DATA / "experiment.toml").read_text()
     text = "\n".join(x for x in text.splitlines() if not x.startswith(("flight", "truth")))
-    (folder / "experiment.toml").write_text(text + "\n")
-    return folder
+    return small_experiment(tmp_path_factory.mktemp("small") / "exp", 2, text + "\n")
 
 
 @pytest.fixture(scope="module")

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import pytest
 
+from conftest import small_experiment
 from projmag import calibration_file, cli, io
 
 DATA = Path(__file__).resolve().parents[1] / "data"
@@ -26,13 +27,7 @@ turntable = "turntable.csv"
 @pytest.fixture(scope="module")
 def small(tmp_path_factory):
     """A small copy of the shipped experiment: the full chamber, every 4th turntable row."""
-    folder = tmp_path_factory.mktemp("small") / "exp"
-    folder.mkdir()
-    shutil.copy(DATA / "thermal_chamber.csv", folder)
-    lines = (DATA / "turntable.csv").read_text().splitlines()
-    (folder / "turntable.csv").write_text("\n".join(lines[:1] + lines[1::4]) + "\n")
-    (folder / "experiment.toml").write_text(SMALL_TOML)
-    return folder
+    return small_experiment(tmp_path_factory.mktemp("small") / "exp", 4, SMALL_TOML)
 
 
 @pytest.fixture

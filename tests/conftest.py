@@ -1,0 +1,17 @@
+"""Shared test helpers."""
+
+import shutil
+from pathlib import Path
+
+DATA = Path(__file__).resolve().parents[1] / "data"
+
+
+def small_experiment(folder: Path, every: int, toml_text: str) -> Path:
+    """A copy of the shipped experiment in ``folder``: the full chamber record, every
+    ``every``-th turntable row, and the given experiment file. Faster to calibrate."""
+    folder.mkdir(parents=True)
+    shutil.copy(DATA / "thermal_chamber.csv", folder)
+    lines = (DATA / "turntable.csv").read_text().splitlines()
+    (folder / "turntable.csv").write_text("\n".join(lines[:1] + lines[1::every]) + "\n")
+    (folder / "experiment.toml").write_text(toml_text)
+    return folder
