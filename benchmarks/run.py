@@ -53,6 +53,11 @@ FULL_NS = (10**3, 10**4, 10**5, 10**6, 10**7)
 
 #: Per-benchmark largest N, with the reason it is capped (None: no cap below --max-n).
 CAPS = {
+    "peer[magcal]": (
+        10**6,
+        "magcal's ellipsoid_fit builds its N x 9 design matrix in memory (about 720 MB at "
+        "10^7); its time per sample is already clear at 10^6",
+    ),
     "fit_ellipsoid[auto]": (
         10**6,
         "auto fits three models and runs three chunked Gauss-Newton passes (Jacobian per "
@@ -355,6 +360,16 @@ def benchmarks(inp):
             lambda m=method: fit_ellipsoid(inp.compensated, method=m, reference_magnitude=F),
             lambda: floor_dtd(inp.compensated), "dtd")
     out["chain"] = ("chain: calibrate + apply + solve", chain, chain_floor, "chain")
+    try:  # the peer of chapter 07a, a test/benchmark-only dependency
+        import magcal
+    except ImportError:
+        return out
+
+    def peer():
+        return magcal.MagnetometerCalibrator().ellipsoid_fit(inp.compensated)
+
+    out["peer[magcal]"] = ("magcal 1.0.1 MagnetometerCalibrator.ellipsoid_fit", peer,
+                           lambda: floor_dtd(inp.compensated), "dtd")
     return out
 
 
@@ -468,6 +483,16 @@ def evaluate_targets(results):
     return rows
 
 
+def peer_ratios(results_b, peer="peer[magcal]", ours="fit_ellipsoid[li-griffiths]"):
+    """Time of the peer calibrator over ours, per N measured in the same run (chapter 07a)."""
+    times = {b["name"]: {p["n"]: p["time_s"] for p in b["points"]} for b in results_b}
+    if peer not in times:
+        return {"peer": None, "note": "magcal is not installed: no peer timed"}
+    return {"peer": peer, "ours": ours,
+            "time_ratio_peer_over_ours": {str(n): times[peer][n] / times[ours][n]
+                                          for n in sorted(times[peer]) if n in times[ours]}}
+
+
 def print_tables(results):
     print("\nResults (median time; ratio = time / floor measured in the same run)")
     head = f"{'benchmark':30s} {'N':>8s} {'time':>10s} {'floor':>10s} {'ratio':>7s} {'Msamp/s':>8s}"
@@ -493,6 +518,11 @@ def print_tables(results):
         print(f"\nMonte Carlo: {mc['trials']} trials in {mc['total_s']:.2f} s "
               f"({mc['per_trial_ms']:.1f} ms/trial; simulate {mc['simulate_s']:.2f} s, "
               f"calibrate {mc['calibrate_s']:.2f} s)")
+    peer = results.get("peer_calibrator") or {}
+    if peer.get("peer"):
+        ratios = ", ".join(f"{float(n):.0e}: {r:.2f}"
+                           for n, r in peer["time_ratio_peer_over_ours"].items())
+        print(f"\n{peer['peer']} time / {peer['ours']} time, same run: {ratios}")
     print("\nTargets")
     for r in results["targets"]:
         print(f"  [{'PASS' if r['pass'] else 'FAIL'}] {r['benchmark']:28s} {r['target']}: "
@@ -623,9 +653,7 @@ def main(argv=None):
         "benchmarks": results_b,
         "records": records,
         "monte_carlo": mc,
-        "peer_calibrator": ("none: no peer calibrator is used in the book (montecarlo.run "
-                            "accepts one as a callable; none is wired in), so no ratio is "
-                            "reported"),
+        "peer_calibrator": peer_ratios(results_b),
         "max_rss_MiB": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
     }
     results["targets"] = evaluate_targets(results)
