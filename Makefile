@@ -5,6 +5,10 @@ PYTHON ?= $(shell command -v python3.11 || command -v python3)
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
+# The notebooks run in notebooks/, so a relative experiment path is made absolute here.
+ifdef PROJMAG_EXPERIMENT
+export PROJMAG_EXPERIMENT := $(abspath $(PROJMAG_EXPERIMENT))
+endif
 
 .PHONY: venv test unit nbval lint book check-book bench data clean
 
