@@ -33,11 +33,12 @@ test: lint unit nbval
 
 # Strict book build from the repository root (book/_config.yml): every notebook is executed
 # afresh (--all: no stale Sphinx environment); any cell error or Sphinx warning fails it.
-# HTML lands in book/_build/html.
+# HTML lands in book/_build/html ($(BOOK_OUT)/_build/html with BOOK_OUT=dir).
+BOOK_OUT ?= book
 book: $(STAMP)
 	set -eo pipefail; \
 	$(BIN)/jupyter-book build . --config book/_config.yml --toc book/_toc.yml \
-	  --path-output book --all -W -n --keep-going
+	  --path-output $(BOOK_OUT) --all -W -n --keep-going
 
 # Open every built page in headless Debian Chromium (installed with apt-get if missing) and
 # check it: loads, math rendered, images shown, no cell error, internal links resolve, nothing
