@@ -186,6 +186,14 @@ def test_ml_not_worse_than_li_griffiths(sensor):
         assert np.all(np.mean(ml, axis=0) < factor * np.mean(lg, axis=0))
 
 
+def sampson_residuals(u, h, W, Fu):
+    """The ml residuals by their definition: (|W d| - F) / g, g = |W^2 d| / |W d|, d = u - h."""
+    v = (u - h) @ W.T
+    n = np.linalg.norm(v, axis=1)
+    g = np.linalg.norm(v @ W.T, axis=1) / n
+    return (n - Fu) / g
+
+
 def test_ml_analytic_jacobian_matches_finite_differences():
     rng = np.random.default_rng(0)
     u = rng.normal(size=(20, 3))
@@ -193,14 +201,15 @@ def test_ml_analytic_jacobian_matches_finite_differences():
     W = np.eye(3) + 0.1 * rng.normal(size=(3, 3))
     W = 0.5 * (W + W.T)
     theta = np.concatenate([h, W[el._IU]])
-    J = el._jacobian(u, h, W, 0.9)
+    out = el._jacobian_and_residuals(u, h, W, 0.9)
+    np.testing.assert_allclose(out[9], sampson_residuals(u, h, W, 0.9), rtol=1e-12)
     eps = 1e-6
     Jn = np.column_stack([
-        (el._residuals(u, *el._unpack(theta + eps * e), 0.9)
-         - el._residuals(u, *el._unpack(theta - eps * e), 0.9)) / (2 * eps)
+        (sampson_residuals(u, *el._unpack(theta + eps * e), 0.9)
+         - sampson_residuals(u, *el._unpack(theta - eps * e), 0.9)) / (2 * eps)
         for e in np.eye(9)
     ])
-    np.testing.assert_allclose(J, Jn, atol=1e-8)
+    np.testing.assert_allclose(out[:9].T, Jn, atol=1e-8)
 
 
 # ------------------------------------------------------------------ BRIEF point 5 erratum

@@ -629,17 +629,10 @@ def _column_norms(a):
     return np.sqrt(np.einsum("jn,jn->n", a, a))
 
 
-def _residuals(u, h, W, Fu):
-    """Sampson-normalised geometric residuals (|W d| - F) / g, g = |W^2 d| / |W d|."""
-    v = (u - h) @ W.T
-    n = np.linalg.norm(v, axis=1)
-    g = np.linalg.norm(v @ W.T, axis=1) / n
-    return (n - Fu) / g
-
-
 def _jacobian_and_residuals(u, h, W, Fu):
-    """Analytic d r_i / d [h, W[triu]] of :func:`_residuals` (rows 0-8) and r_i (row 9), as
-    one (10, n) array; ``u`` is (n, 3), best in Fortran order (then no copy is made).
+    """The Sampson-normalised geometric residuals r_i = (|W d| - F) / g, g = |W^2 d| / |W d|
+    (row 9) and their analytic derivatives d r_i / d [h, W[triu]] (rows 0-8), as one (10, n)
+    array; ``u`` is (n, 3), best in Fortran order (then no copy is made).
 
     With d = u - h, v = W d, p = W v, q = W p, n = |v|, g = |p| / n and rho = n - F:
     dn = [-p, sym(v, d)] / n, p^T dp = [-W q, sym(p, v) + sym(q, d)],
@@ -662,11 +655,6 @@ def _jacobian_and_residuals(u, h, W, Fu):
     out[:9] -= (rho * n / pn**3) * pdp
     out[9] = rho * n / pn  # r = rho / g
     return out
-
-
-def _jacobian(u, h, W, Fu):
-    """Analytic d r_i / d [h, W[triu]] of :func:`_residuals`; (n, 9)."""
-    return _jacobian_and_residuals(u, h, W, Fu)[:9].T
 
 
 def _normalised(y, mu, s, chunk):
