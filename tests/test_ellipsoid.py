@@ -336,8 +336,14 @@ def test_auto_full_sphere_picks_full(sensor):
     assert fit.model == "full" and fit.method == "auto"
     assert any("chose full" in n for n in fit.notes)
     r = np.random.default_rng(11)
-    fit = fit_ellipsoid(readings(A, c, protocol_dirs(), 12.0, r), "auto", F)
+    y = readings(A, c, protocol_dirs(), 12.0, r)
+    fit = fit_ellipsoid(y, "auto", F)
     assert fit.model == "full"
+    # a chosen full model is the ml refinement (its predicted errors are the ml fit's)
+    ml = fit_ellipsoid(y, "ml", F)
+    np.testing.assert_allclose(fit.center, ml.center, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(fit.correction, ml.correction, rtol=0, atol=1e-12)
+    assert any("refined by ml" in n for n in fit.notes) and fit.quadric is None
 
 
 def test_auto_nearly_planar_record_picks_reduced_model_and_degrades():

@@ -63,8 +63,8 @@ Methods (``fit_ellipsoid(method=...)``):
     ``a x^2 + b y^2 + c z^2 + 2px + 2qy + 2rz + d = 0`` normalised by ``a + b + c = 1``
     (``W`` diagonal).
 ``"auto"``
-    Chooses among sphere, diagonal and full (li-griffiths) like MATLAB ``magcal(...,
-    'auto')`` but by an explicit rule; see :func:`fit_ellipsoid`.
+    Chooses among sphere, diagonal and full like MATLAB ``magcal(..., 'auto')`` but by an
+    explicit rule; see :func:`fit_ellipsoid`. A full model is returned ml-refined.
 
 Scale of ``F``: with ``reference_magnitude=None`` the fit's own estimate is used, chosen so
 that ``det(W) = 1`` (volume preserving), i.e. ``F = det(K)^(-1/6)``.
@@ -782,6 +782,21 @@ def _from_xi(xi_u, mu, s, F):
     return center, W, F
 
 
+def _ml_from(y, mu, s, center0, W0, F0, F_ref, chunk):
+    """ML refinement started from an algebraic fit: (center, W, F, cond, converged, n_jac,
+    notes); with no reference magnitude F is held at the start's, then det(W) = 1."""
+    h, W, cond, converged, n_jac = _ml_refine(y, mu, s, (center0 - mu) / s, W0, F0 / s, chunk)
+    center, F = mu + s * h, F0
+    notes = (f"ml: Levenberg-Marquardt, analytic Jacobian, J^T J accumulated in chunks, "
+             f"{n_jac} Jacobian evaluations, "
+             f"{'converged' if converged else 'NOT converged'}, started from li-griffiths",)
+    if F_ref is None:
+        a = np.linalg.det(W) ** (1.0 / 3.0)
+        W, F = W / a, F0 / a
+        notes += ("F free: held at the li-griffiths estimate, then rescaled to det(W) = 1",)
+    return center, W, F, cond, converged, n_jac, notes
+
+
 def _finish(y, center, W, F, method, model, quadric, cond, notes, chunk, converged=True,
             n_iterations=None):
     W = 0.5 * (W + W.T)
@@ -819,7 +834,10 @@ def fit_ellipsoid(samples, method="paper", reference_magnitude=None, *, _chunk_r
     misfits is not a safer answer, it is biased everywhere. The direction coverage
     (smallest eigenvalue of the scatter of unit directions from the sphere centre; 1/3 for
     the full sphere, 0 for a plane), every model's predicted errors, rms and BIC, and the
-    reason for the choice are in ``.notes``.
+    reason for the choice are in ``.notes``. The predicted errors are those of an efficient
+    fit, so a chosen full model is returned refined by ``"ml"`` (li-griffiths if the
+    refinement does not converge, with a note): on poor coverage li-griffiths alone is
+    biased far beyond that prediction (chapter 07a).
 
     Raises
     ------
@@ -866,23 +884,15 @@ def fit_ellipsoid(samples, method="paper", reference_magnitude=None, *, _chunk_r
     if method == "ml":
         xi_u, _, _ = _fit_li_griffiths(S)
         center0, W0, F0 = _from_xi(xi_u, mu, s, F_ref)
-        h, W, cond, converged, n_jac = _ml_refine(y, mu, s, (center0 - mu) / s, W0, F0 / s, chunk)
-        center = mu + s * h
-        F = F0
-        notes = [f"ml: Levenberg-Marquardt, analytic Jacobian, J^T J accumulated in chunks, "
-                 f"{n_jac} Jacobian evaluations, "
-                 f"{'converged' if converged else 'NOT converged'}, started from li-griffiths"]
-        if F_ref is None:
-            a = np.linalg.det(W) ** (1.0 / 3.0)
-            W, F = W / a, F0 / a
-            notes.append("F free: held at the li-griffiths estimate, then rescaled to det(W) = 1")
+        center, W, F, cond, converged, n_jac, notes = _ml_from(y, mu, s, center0, W0, F0,
+                                                               F_ref, chunk)
         if not converged:
             warnings.warn(f"ml fit did not converge in {n_jac} Jacobian evaluations (condition "
                           f"number {cond:.3g}): the data may not determine a full 3x3 fit; "
                           "check the coverage, or use method='auto'", CalibrationWarning,
                           stacklevel=2)
         return _finish(
-            y, center, W, F, method, "full", None, cond, base_notes + tuple(notes), chunk,
+            y, center, W, F, method, "full", None, cond, base_notes + notes, chunk,
             converged=converged, n_iterations=n_jac,
         )
 
@@ -944,7 +954,16 @@ def fit_ellipsoid(samples, method="paper", reference_magnitude=None, *, _chunk_r
         )
     model, xi_u, cond = best["model"], best["xi_u"], best["cond"]
     center, W, F = best["center"], best["W"], best["F"]
-    return _finish(
-        y, center, W, F, method, model, _quadric_to_nT(xi_u, mu, s), cond,
-        base_notes + tuple(notes), chunk,
-    )
+    quadric = _quadric_to_nT(xi_u, mu, s)
+    if model == "full":
+        # the predicted uncertainties above are those of an efficient (ML) fit: return it
+        refined = _ml_from(y, mu, s, center, W, F, F_ref, chunk)
+        if refined[4]:
+            center, W, F, cond = refined[:4]
+            quadric = None
+            notes += [*refined[6], "auto: full model refined by ml (started from li-griffiths)"]
+        else:
+            notes.append("auto: ml refinement of the full model did not converge; returning "
+                         "li-griffiths")
+    return _finish(y, center, W, F, method, model, quadric, cond, base_notes + tuple(notes),
+                   chunk)
