@@ -110,3 +110,47 @@ def broadcast_shape(**shapes):
                                  "the same shape, a scalar, or explicit axes of length 1 for "
                                  "a grid")
     return np.broadcast_shapes(*shapes.values())
+
+
+#: Rows computed at a time by :func:`in_row_chunks`: a long record's temporaries stay this
+#: many rows long instead of growing with the record.
+CHUNK_ROWS = 65536
+
+
+def row_chunks(n, rows=None):
+    """Slices covering ``range(n)`` in order, :data:`CHUNK_ROWS` (or ``rows``) at a time.
+
+    Examples
+    --------
+    >>> list(row_chunks(5, rows=2))
+    [slice(0, 2, None), slice(2, 4, None), slice(4, 6, None)]
+    """
+    step = int(rows or CHUNK_ROWS)
+    return [slice(start, start + step) for start in range(0, n, step)]
+
+
+def in_row_chunks(func, *arrays):
+    """``func(*arrays)`` computed a chunk of rows at a time into one output array, so that
+    a row-wise computation on a long record holds its temporaries for one chunk only.
+
+    ``func`` must work row by row (row k of its result depends on row k of each input
+    only); the arrays share their first axis. Arrays of fewer than two dimensions, and
+    records of one chunk or less, are passed to ``func`` whole.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> x = np.arange(6.0).reshape(3, 2)
+    >>> in_row_chunks(lambda a: a * 2, x).tolist()
+    [[0.0, 2.0], [4.0, 6.0], [8.0, 10.0]]
+    """
+    first = arrays[0]
+    if first.ndim < 2 or len(first) <= CHUNK_ROWS:
+        return func(*arrays)
+    out = None
+    for rows in row_chunks(len(first)):
+        part = func(*(a[rows] for a in arrays))
+        if out is None:
+            out = np.empty((len(first), *part.shape[1:]), dtype=part.dtype)
+        out[rows] = part
+    return out

@@ -388,24 +388,61 @@ class SingularGeometryWarning(UserWarning):
     field line (roll undefined) or no real pitch root (Eq. 27 clamped)."""
 
 
-def _warn_singular(n_inside, n_no_root, n_ambiguous, size, min_angle, stacklevel):
+def warn_singular(counts, size, min_axis_field_angle, stacklevel=2):
+    """One :class:`SingularGeometryWarning` for a solved record, if any sample is singular:
+    what ``solve_attitude(..., warn=True)`` says, for a record solved in parts.
+
+    Parameters
+    ----------
+    counts : sequence of int
+        Samples inside the cone, without a real root and ambiguous
+        (:func:`singular_counts`, summed over the parts).
+    size : int
+        Samples in the record.
+    min_axis_field_angle : float
+        The cone's half-angle, rad.
+    stacklevel : int
+        As the caller would pass it to ``warnings.warn`` (2: the caller's caller).
+
+    Warns
+    -----
+    SingularGeometryWarning
+        If any of ``counts`` is non-zero.
+    """
+    n_inside, n_no_root, n_ambiguous = (int(c) for c in counts)
     if n_inside or n_no_root or n_ambiguous:
         warnings.warn(
             f"{n_inside} of {size} sample(s) have the spin axis within "
-            f"{np.rad2deg(float(min_angle)):.3g} deg of the field line (roll undefined there), "
-            f"{n_no_root} have no real pitch root (Eq. 27 clamped to the double root) and "
-            f"{n_ambiguous} are ambiguous (pitch roots closer than the noise separates, or "
-            "after such a sample in a series); they are flagged valid = False",
+            f"{np.rad2deg(float(min_axis_field_angle)):.3g} deg of the field line (roll "
+            f"undefined there), {n_no_root} have no real pitch root (Eq. 27 clamped to the "
+            f"double root) and {n_ambiguous} are ambiguous (pitch roots closer than the noise "
+            "separates, or after such a sample in a series); they are flagged valid = False",
             SingularGeometryWarning,
             stacklevel=stacklevel + 1,
         )
 
 
-def _counts(psi, has_root, finite, ambiguous, min_angle):
-    """Samples inside the cone, without a root, ambiguous (finite ones only)."""
-    return (int(np.count_nonzero(finite & (psi < min_angle))),
-            int(np.count_nonzero(finite & ~has_root)),
-            int(np.count_nonzero(finite & ambiguous)))
+def singular_counts(sol, finite, min_axis_field_angle):
+    """Samples of a solution inside the singular cone, without a real root and ambiguous,
+    counting only those whose inputs were finite (what :func:`warn_singular` reports).
+
+    Parameters
+    ----------
+    sol : AttitudeSolution
+        The solution.
+    finite : array_like of bool
+        Which samples had finite inputs (field, yaw and hint).
+    min_axis_field_angle : float
+        The cone's half-angle, rad.
+
+    Returns
+    -------
+    numpy.ndarray, shape (3,)
+        int64 counts: inside the cone, without a root, ambiguous.
+    """
+    return np.array([np.count_nonzero(finite & (sol.axis_field_angle < min_axis_field_angle)),
+                     np.count_nonzero(finite & ~sol.has_root),
+                     np.count_nonzero(finite & sol.ambiguous)], dtype=np.int64)
 
 
 def _check_min_angle(min_axis_field_angle):
@@ -509,10 +546,9 @@ def solve_attitude(
                                     min_angle)
         for name in _FIELDS:
             getattr(out, name)[rows] = getattr(part, name)
-        counts += _counts(part.axis_field_angle, part.has_root, finite, part.ambiguous,
-                          min_angle)
+        counts += singular_counts(part, finite, min_angle)
     if warn:
-        _warn_singular(*counts.tolist(), int(np.prod(shape)), min_angle, 2)
+        warn_singular(counts, int(np.prod(shape)), min_angle)
     return out
 
 
@@ -730,8 +766,7 @@ def solve_attitude_series(
     pitch = np.where(choice == 0, plus, minus)
     sol = _finish(m_body, yaw_terms, m_nav, pitch, has_root, finite, ambiguous, min_angle)
     if warn:
-        _warn_singular(*_counts(sol.axis_field_angle, sol.has_root, finite, sol.ambiguous,
-                                min_angle), n, min_angle, 2)
+        warn_singular(singular_counts(sol, finite, min_angle), n, min_angle)
     return sol
 
 

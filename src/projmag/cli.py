@@ -458,10 +458,11 @@ def main(argv=None):
     """
     parser = build_parser()
     args = parser.parse_args(argv)
-    if args.command != "simulate":
-        import matplotlib
-
-        matplotlib.use("Agg")
+    if args.command != "simulate":  # figures drawn off-screen; matplotlib loaded only to draw
+        if "matplotlib" in sys.modules:
+            sys.modules["matplotlib"].use("Agg")
+        else:
+            os.environ["MPLBACKEND"] = "Agg"
     # SIGHUP does not exist on Windows
     stops = [getattr(signal, name) for name in ("SIGTERM", "SIGHUP") if hasattr(signal, name)]
     handlers = {sig: signal.signal(sig, _raise_signalled) for sig in stops}

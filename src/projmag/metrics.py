@@ -276,6 +276,53 @@ def table3(m_body, m_ref_body, total_nT, pitch, roll, pitch_ref, roll_ref, valid
     return df
 
 
+def pooled_table3(parts):
+    """Table 3 of a record from the :func:`table3` of its consecutive parts, so that a long
+    record can be measured a chunk at a time.
+
+    Each RMS is pooled by sample count, ``sqrt(sum(n_i * rms_i**2) / sum(n_i))``: the RMS
+    over all samples, equal to the whole record's up to round-off. One part is returned as
+    it is.
+
+    Parameters
+    ----------
+    parts : sequence of pandas.DataFrame
+        :func:`table3` of each part, with ``attrs["n_samples"]`` and ``attrs["n_invalid"]``.
+
+    Returns
+    -------
+    pandas.DataFrame
+        As :func:`table3`, for the whole record.
+
+    Raises
+    ------
+    ValueError
+        No parts.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> ref = np.tile([0.0, 30000.0, -40000.0], (4, 1))
+    >>> zero = np.zeros(4)
+    >>> parts = [table3(ref[:k] + [10.0 * (k == 1), 0, 0], ref[:k], 50000.0, zero[:k],
+    ...                 zero[:k], zero[:k], zero[:k]) for k in (1, 3)]
+    >>> float(pooled_table3(parts).loc["x_field", "error"])  # 10 nT on 1 of 4 samples
+    5.0
+    """
+    if not len(parts):
+        raise ValueError("parts: expected at least one Table 3")
+    if len(parts) == 1:
+        return parts[0]
+    n = np.array([p.attrs["n_samples"] for p in parts], dtype=float)
+    out = parts[0].copy()
+    for column in ("error", "percent"):
+        squares = np.stack([p[column].to_numpy(float) ** 2 for p in parts])
+        out[column] = np.sqrt(n @ squares / n.sum())
+    out.attrs = {"n_samples": int(n.sum()),
+                 "n_invalid": int(sum(p.attrs["n_invalid"] for p in parts))}
+    return out
+
+
 def abstract_claims(before_pct, after_pct):
     """The abstract's derived claims recomputed from a Table 3, to check them against the print.
 

@@ -26,6 +26,7 @@ import numpy as np
 import pandas as pd
 
 from projmag import attitude, dynamics, experiment, frames, io, metrics, temperature
+from projmag._checks import as_float_array, in_row_chunks, row_chunks
 from projmag.alignment import AlignmentResult, estimate_alignment, estimate_spin_alignment
 from projmag.ellipsoid import EllipsoidFit, fit_ellipsoid
 from projmag.geomag import ReferenceField
@@ -54,7 +55,7 @@ class Calibration:
     ellipsoid: EllipsoidFit
     alignment: AlignmentResult | None = None
 
-    def apply(self, raw, temperature_C=None):
+    def apply(self, raw, temperature_C=None, warn=True):
         """Calibrated body field (..., 3) nT from raw readings at ``temperature_C`` (degC).
 
         ``temperature_C`` is ignored without a temperature model (mode c) and required with
@@ -66,6 +67,10 @@ class Calibration:
             Raw readings, nT, body axes.
         temperature_C : float or array_like, optional
             Sensor temperature, degC, broadcasting against ``raw[..., 0]``.
+        warn : bool
+            Warn of temperatures outside the model's range (default); False for a part of a
+            record whose whole was checked
+            (:meth:`projmag.temperature.TemperatureModel.warn_outside_range`).
 
         Returns
         -------
@@ -90,8 +95,12 @@ class Calibration:
             if temperature_C is None:
                 raise ValueError("temperature_C: this calibration has a temperature model; "
                                  "the record needs a temperature column")
-            raw = self.temperature.compensate(raw, temperature_C)
-        m = self.ellipsoid.apply(raw)
+            raw = self.temperature.compensate(raw, temperature_C, warn=warn)
+        raw = as_float_array("raw", raw, trailing=(3,))
+        return in_row_chunks(self._corrected, raw)  # temporaries one chunk long
+
+    def _corrected(self, compensated):
+        m = self.ellipsoid.apply(compensated)
         return m if self.alignment is None else self.alignment.apply(m)
 
 
@@ -314,13 +323,27 @@ def evaluate(m_body, record: pd.DataFrame, ref: ReferenceField, pitch_hint=None)
     KeyError
         A reference-angle column the record lacks.
     ValueError
-        ``m_body`` not shaped (N, 3) like the record.
+        ``m_body`` not shaped (N, 3) like the record; ``pitch_hint`` neither one pitch
+        nor one per sample.
     """
-    yaw, pitch_ref, roll_ref = reference_attitude(record)
-    m_ref = reference_body_field(record, ref)
-    sol = attitude.solve_attitude(m_body, yaw, ref.enu, pitch_hint=pitch_hint)
-    return metrics.table3(m_body, m_ref, ref.total_nT, sol.pitch, sol.roll, pitch_ref, roll_ref,
-                          valid=sol.valid)
+    m_body = as_float_array("m_body", m_body)
+    if m_body.shape != (len(record), 3):
+        raise ValueError(f"m_body: expected shape ({len(record)}, 3), one field per sample of "
+                         f"the record, got {m_body.shape}")
+    hint = None if pitch_hint is None else as_float_array("pitch_hint", pitch_hint)
+    if hint is not None and hint.shape not in ((), (len(record),)):
+        raise ValueError(f"pitch_hint: expected one pitch or one per sample ({len(record)},), "
+                         f"got shape {hint.shape}")
+    parts = []  # a chunk of rows at a time: the reference field and errors one chunk long
+    for rows in row_chunks(max(len(record), 1)):
+        part = record.iloc[rows]
+        yaw, pitch_ref, roll_ref = reference_attitude(part)
+        sol = attitude.solve_attitude(m_body[rows], yaw, ref.enu,
+                                      pitch_hint=hint if hint is None or not hint.ndim
+                                      else hint[rows])
+        parts.append(metrics.table3(m_body[rows], reference_body_field(part, ref), ref.total_nT,
+                                    sol.pitch, sol.roll, pitch_ref, roll_ref, valid=sol.valid))
+    return metrics.pooled_table3(parts)
 
 
 def series_attitude(m_body, record: pd.DataFrame, ref: ReferenceField, lags=None, pitch0=None,
@@ -739,41 +762,61 @@ def attitude_table(cal: Calibration, record: pd.DataFrame, ref: ReferenceField,
         ``series`` without ``pitch0`` on a record without reference pitch; a temperature
         model and a record without temperature; ``lags`` on a record without ``time_s``.
     """
-    yaw = np.deg2rad(record["yaw_deg"].to_numpy(dtype=float))
-    m_body = calibrated_field(cal, record)
     noise = cal.ellipsoid.residual_rms
-    has_reference = "pitch_deg" in record and "roll_deg" in record
+    if mounting_sigma_deg is None:
+        mounting_sigma_deg = (0.0 if cal.alignment is not None
+                              else experiment.DEFAULT_MOUNTING_SIGMA_DEG)
+    sigmas = (np.deg2rad(yaw_sigma_deg), field_sigma_nT, np.deg2rad(mounting_sigma_deg))
     if series:
         if pitch0 is None:
-            if not has_reference:
+            if "pitch_deg" not in record:
                 raise ValueError("pitch0: a flight without reference pitch needs the first "
                                  "pitch (the launch elevation), e.g. --pitch0 45")
             pitch0 = np.deg2rad(float(record["pitch_deg"].iloc[0]))
         if lags is not None and "time_s" not in record:
             raise ValueError("time_s: compensating the stated sensor and shell lags "
                              "needs the sample times (a time column)")
-        sol, m_body, spin = series_attitude(m_body, record, ref, lags, pitch0,
-                                            predictor=predictor,
+        yaw = np.deg2rad(record["yaw_deg"].to_numpy(dtype=float))
+        sol, m_body, spin = series_attitude(calibrated_field(cal, record), record, ref, lags,
+                                            pitch0, predictor=predictor,
                                             min_axis_field_angle=min_axis_field_angle,
                                             warn=True)
         if spin is not None:
             noise = noise / dynamics.amplitude_gain(spin, *lags)
-    else:
+        return pd.DataFrame(_attitude_columns(record, sol, m_body, yaw, ref, noise, sigmas),
+                            copy=False)
+    # sample by sample, a chunk of rows at a time into columns allocated once: the
+    # calibrated field, the solution, its uncertainty and the errors are one chunk long
+    # (checked by `make bench`); the record's warnings are given once, for all of it
+    if cal.temperature is not None and "temperature_C" in record:
+        cal.temperature.warn_outside_range(record["temperature_C"].to_numpy(dtype=float))
+    columns, counts = None, np.zeros(3, dtype=np.int64)
+    for rows in row_chunks(max(len(record), 1)):
+        chunk = record.iloc[rows]
+        m_body = cal.apply(readings(chunk), temperatures(chunk), warn=False)
+        yaw = np.deg2rad(chunk["yaw_deg"].to_numpy(dtype=float))
         sol = attitude.solve_attitude(m_body, yaw, ref.enu,
-                                      min_axis_field_angle=min_axis_field_angle, warn=True)
-    if mounting_sigma_deg is None:
-        mounting_sigma_deg = (0.0 if cal.alignment is not None
-                              else experiment.DEFAULT_MOUNTING_SIGMA_DEG)
-    sigma_p, sigma_r = attitude_uncertainty(m_body, yaw, sol.pitch, ref.enu, noise,
-                                            np.deg2rad(yaw_sigma_deg), field_sigma_nT,
-                                            np.deg2rad(mounting_sigma_deg))
-    out = pd.DataFrame({"time_s": record["time_s"].to_numpy()} if "time_s" in record else {})
-    out["pitch_deg"] = np.rad2deg(sol.pitch)
-    out["roll_deg"] = np.rad2deg(sol.roll)
-    out["valid"] = sol.valid.astype(int)
-    out["pitch_sigma_deg"] = np.rad2deg(sigma_p)
-    out["roll_sigma_deg"] = np.rad2deg(sigma_r)
-    if has_reference:
+                                      min_axis_field_angle=min_axis_field_angle)
+        finite = np.isfinite(m_body).all(axis=-1) & np.isfinite(yaw)
+        counts += attitude.singular_counts(sol, finite, min_axis_field_angle)
+        part = _attitude_columns(chunk, sol, m_body, yaw, ref, noise, sigmas)
+        if columns is None:
+            columns = {name: np.empty(len(record), values.dtype) for name, values in part.items()}
+        for name, values in part.items():
+            columns[name][rows] = values
+    attitude.warn_singular(counts, len(record), min_axis_field_angle)
+    return pd.DataFrame(columns, copy=False)
+
+
+def _attitude_columns(record, sol, m_body, yaw, ref, noise, sigmas):
+    """attitude_table's columns for ``record`` (or a chunk of its rows) solved as ``sol``."""
+    sigma_p, sigma_r = attitude_uncertainty(m_body, yaw, sol.pitch, ref.enu, noise, *sigmas)
+    out = {"time_s": record["time_s"].to_numpy(dtype=float, copy=True)} if "time_s" in record \
+        else {}
+    out |= {"pitch_deg": np.rad2deg(sol.pitch), "roll_deg": np.rad2deg(sol.roll),
+            "valid": sol.valid.astype(np.int8), "pitch_sigma_deg": np.rad2deg(sigma_p),
+            "roll_sigma_deg": np.rad2deg(sigma_r)}
+    if "pitch_deg" in record and "roll_deg" in record:
         pitch_ref = np.deg2rad(record["pitch_deg"].to_numpy(dtype=float))
         roll_ref = np.deg2rad(record["roll_deg"].to_numpy(dtype=float))
         out["pitch_error_deg"] = np.rad2deg(frames.wrap_pi(sol.pitch - pitch_ref))
@@ -1066,8 +1109,6 @@ def report(exp, cal: Calibration | None = None, figures=True, progress=None, pit
         step("fit temperature model and ellipsoid")
         cal = calibrate_experiment(exp, checked=True)
     record = exp.turntable
-    raw = readings(record)
-    corrected = cal.apply(raw, temperatures(record))
     flat = att = flight = None
     missing = []
     if exp.mode == "ellipsoid":
@@ -1076,8 +1117,9 @@ def report(exp, cal: Calibration | None = None, figures=True, progress=None, pit
                        f"{experiment.MIN_DRIFT_SPAN_C:g} degC")
     if exp.has_reference_angles:
         step("Table 3 before/after")
-        before = evaluate(raw, record, exp.reference)
-        after = evaluate(corrected, record, exp.reference)
+        # one long array at a time beside the record: the raw readings, then the calibrated
+        before = evaluate(readings(record), record, exp.reference)
+        after = evaluate(calibrated_field(cal, record), record, exp.reference)
         flat = table3_flat(pd.concat({"before": before, "after": after}, axis=1))
         step("attitude")
         att = attitude_table(cal, record, exp.reference,
@@ -1101,17 +1143,25 @@ def report(exp, cal: Calibration | None = None, figures=True, progress=None, pit
     figs = {}
     if figures:
         step("figures")
-        figs = report_figures(exp, cal, flat, att, raw, corrected)
+        figs = report_figures(exp, cal, flat, att)
     return Report(calibration=cal, mode=exp.mode, table3=flat, attitude=att, figures=figs,
                   flight=flight, not_computed=tuple(missing))
 
 
-def report_figures(exp, cal, flat, att, raw, corrected) -> dict:
+#: The report's figures draw at most about this many samples of a long record: every k-th
+#: sample, evenly through it (said on the figure), so that drawing costs little beside the
+#: record; a PNG of 120 dpi shows no more.
+FIGURE_SAMPLES = 100_000
+
+
+def report_figures(exp, cal, flat, att) -> dict:
     """The report's figures that the records allow: temperature laws (chamber), field
     before/after, Table 3 bars and attitude errors (reference angles).
 
     Each as a function that draws it when called, so that whoever renders them one at a
-    time holds one figure's copies of a long record at a time, not all of them.
+    time holds one figure at a time. A record longer than :data:`FIGURE_SAMPLES` is drawn
+    by every k-th sample (k the smallest that keeps within it), noted above the figure; a
+    single outlying sample may then not be drawn (Table 3 and the CSV files hold every one).
 
     Samples are grouped by the rotation record's ``heading`` column, else its yaw (rounded
     to 0.1 deg), else not at all.
@@ -1128,10 +1178,6 @@ def report_figures(exp, cal, flat, att, raw, corrected) -> dict:
     att : pandas.DataFrame or None
         The rotation record's :func:`attitude_table`, with ``pitch_error_deg`` and
         ``roll_error_deg``; used with ``flat``.
-    raw : numpy.ndarray, shape (N, 3)
-        The rotation record's readings, nT.
-    corrected : numpy.ndarray, shape (N, 3)
-        The same readings calibrated, nT.
 
     Returns
     -------
@@ -1144,29 +1190,49 @@ def report_figures(exp, cal, flat, att, raw, corrected) -> dict:
     from projmag.plotting import calibration as plot_calibration
     from projmag.plotting import experiment as plot_experiment
 
-    record = exp.turntable
+    stride = -(-len(exp.turntable) // FIGURE_SAMPLES)
+    record = exp.turntable.iloc[::stride].copy()  # a copy: nothing drawn holds the record
+    raw = readings(record)
+    with warnings.catch_warnings():  # the whole record's were given where it was calibrated
+        warnings.simplefilter("ignore", temperature.TemperatureRangeWarning)
+        corrected = calibrated_field(cal, record)
     if "heading" in record:
         headings = record["heading"].to_numpy(float)
     elif "yaw_deg" in record:
         headings = np.round(record["yaw_deg"].to_numpy(float), 1)
     else:
         headings = np.zeros(len(record))
+
+    def shown(draw, *args, **kwargs):
+        if stride == 1:
+            return partial(draw, *args, **kwargs)
+        return partial(_noted, partial(draw, *args, **kwargs),
+                       f"1 sample in {stride} drawn ({len(record)} of {len(exp.turntable)})")
+
     figs = {}
     if exp.mode == "chamber":
         figs["temperature_model"] = partial(plot_calibration.temperature_curves,
                                             cal.temperature)
-    figs["field_before"] = partial(plot_calibration.field_slices, raw, headings,
-                                   "raw readings (before calibration)")
-    figs["field_after"] = partial(plot_calibration.field_slices, corrected, headings,
-                                  "calibrated (after)", radius=exp.reference.total_nT)
+    figs["field_before"] = shown(plot_calibration.field_slices, raw, headings,
+                                 "raw readings (before calibration)")
+    figs["field_after"] = shown(plot_calibration.field_slices, corrected, headings,
+                                "calibrated (after)", radius=exp.reference.total_nT)
     if flat is not None:
         bars = flat.set_index("quantity")[["before_percent", "after_percent"]]
         bars.columns = ["before %", "after %"]
         _, heading_index = np.unique(headings, return_inverse=True)
         time = (record["time_s"].to_numpy(float) if "time_s" in record
-                else np.arange(len(record), dtype=float))
+                else np.arange(0, len(exp.turntable), stride, dtype=float))
         figs["table3"] = partial(plot_experiment.table3_bars, bars)
-        figs["attitude_errors"] = partial(plot_attitude.attitude_errors, time,
-                                          att["pitch_error_deg"], att["roll_error_deg"],
-                                          heading=heading_index)
+        figs["attitude_errors"] = shown(
+            plot_attitude.attitude_errors, time,
+            att["pitch_error_deg"].to_numpy(float)[::stride].copy(),
+            att["roll_error_deg"].to_numpy(float)[::stride].copy(), heading=heading_index)
     return figs
+
+
+def _noted(draw, note):
+    """The figure ``draw()`` makes, with ``note`` in small type above it."""
+    fig = draw()
+    fig.suptitle(note, fontsize="small", color="0.35")
+    return fig

@@ -54,7 +54,7 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
-from projmag._checks import as_float_array, broadcast_shape
+from projmag._checks import as_float_array, broadcast_shape, in_row_chunks
 from projmag.errors import CalibrationError
 from projmag.model import REFERENCE_TEMPERATURE_C
 
@@ -412,7 +412,7 @@ class TemperatureModel:
         """
         return _poly_eval(self.bias_coeffs, self._dt(temperature_C))
 
-    def compensate(self, raw, temperature_C):
+    def compensate(self, raw, temperature_C, warn=True):
         """The reading the sensor would have given at T0, so one ellipsoid fit serves all T.
 
         ``b0 + (raw - h(T)) / c(T)``: the temperature part of Eq. (19), ``(M^A(T) - G(T)) / C(T)``,
@@ -426,6 +426,9 @@ class TemperatureModel:
             Raw readings, nT.
         temperature_C : float or array_like
             Sensor temperature, degC; broadcasts against ``raw[..., 0]``.
+        warn : bool
+            Warn of temperatures outside the range (default); False for a part of a record
+            whose whole was checked by :meth:`warn_outside_range`.
 
         Returns
         -------
@@ -442,7 +445,7 @@ class TemperatureModel:
         -----
         TemperatureRangeWarning
             Once per call, if any temperature lies outside ``temperature_range``: the polynomials
-            are extrapolated there.
+            are extrapolated there (:meth:`warn_outside_range`).
 
         See Also
         --------
@@ -463,6 +466,36 @@ class TemperatureModel:
                 f"of shape {raw.shape[:-1]}"
             ) from None
         dt = self._dt(t)
+        if warn:
+            self.warn_outside_range(t)
+        shape = np.broadcast_shapes(raw.shape, (*dt.shape, 3))
+        # a row at a time over the leading axis: views of the broadcast inputs, and the
+        # temporaries of the polynomials one chunk long (checked by `make bench`)
+        return in_row_chunks(self._at_T0, np.broadcast_to(raw, shape),
+                             np.broadcast_to(dt, shape[:-1]))
+
+    def _at_T0(self, raw, dt):
+        return self.b0 + (raw - _poly_eval(self.bias_coeffs, dt)) / _poly_eval(
+            self.scale_coeffs, dt)
+
+    def warn_outside_range(self, temperature_C, stacklevel=2):
+        """One warning if any temperature lies outside the range the laws were fitted on,
+        with how many and by how much: what :meth:`compensate` says, given once for a
+        record compensated in parts.
+
+        Parameters
+        ----------
+        temperature_C : float or array_like
+            Temperatures, degC.
+        stacklevel : int
+            As the caller would pass it to ``warnings.warn`` (2: the caller's caller).
+
+        Warns
+        -----
+        TemperatureRangeWarning
+            If any temperature is outside ``temperature_range``.
+        """
+        t = as_float_array("temperature_C", temperature_C)
         lo, hi = self.temperature_range
         outside = (t < lo) | (t > hi)
         if outside.any():
@@ -472,11 +505,8 @@ class TemperatureModel:
                 f"[{lo:g}, {hi:g}] degC, by up to {float(beyond.max()):.3g} degC; "
                 "c(T) and h(T) are extrapolated",
                 TemperatureRangeWarning,
-                stacklevel=2,
+                stacklevel=stacklevel + 1,
             )
-        c = _poly_eval(self.scale_coeffs, dt)
-        h = _poly_eval(self.bias_coeffs, dt)
-        return self.b0 + (raw - h) / c
 
     def to_dict(self):
         """The model as a JSON-ready dict, for the calibration file.

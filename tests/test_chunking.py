@@ -1,0 +1,172 @@
+"""Long records are computed a chunk of rows at a time (issue 13, memory): the results are
+the whole record's, and a record's warnings are given once, with the whole record's counts.
+
+Each test computes with the shipped chunk size (the shipped records are one chunk) and
+again with ``projmag._checks.CHUNK_ROWS`` patched small, so the records span several
+chunks and a remainder."""
+
+import warnings
+
+import numpy as np
+import pytest
+
+from projmag import _checks, attitude, experiment, metrics, pipeline, temperature
+
+SMALL_CHUNK = 1000  # the shipped turntable's 2880 rows: two chunks and a remainder
+
+
+@pytest.fixture(scope="module")
+def exp():
+    return experiment.load()
+
+
+@pytest.fixture(scope="module")
+def cal(exp):
+    return pipeline.calibrate_experiment(exp)
+
+
+def chunked(monkeypatch, fn):
+    """``fn()`` with the shipped chunk size, then with SMALL_CHUNK; both results."""
+    whole = fn()
+    monkeypatch.setattr(_checks, "CHUNK_ROWS", SMALL_CHUNK)
+    return whole, fn()
+
+
+def test_row_chunks_cover_every_row_once():
+    rows = np.concatenate([np.arange(10)[s] for s in _checks.row_chunks(10, rows=3)])
+    assert rows.tolist() == list(range(10))
+
+
+def test_in_row_chunks_matches_the_whole_call(monkeypatch):
+    x = np.random.default_rng(0).normal(size=(2500, 3))
+    calls = []
+
+    def doubled(a):
+        calls.append(len(a))
+        return 2 * a
+
+    whole, parts = chunked(monkeypatch, lambda: _checks.in_row_chunks(doubled, x))
+    assert calls == [2500, 1000, 1000, 500]
+    np.testing.assert_array_equal(parts, whole)
+
+
+def test_compensate_in_chunks_is_the_same(monkeypatch, cal, exp):
+    model = cal.temperature
+    raw = pipeline.readings(exp.turntable)
+    temps = pipeline.temperatures(exp.turntable)
+    for args in ((raw, temps), (raw, 25.0), (raw[0], temps), (raw.reshape(2, -1, 3),
+                                                             temps.reshape(2, -1))):
+        monkeypatch.undo()
+        whole, parts = chunked(monkeypatch, lambda args=args: model.compensate(*args))
+        np.testing.assert_array_equal(parts, whole)
+    direct = model.b0 + (raw - model.bias(temps)) / model.scale(temps)
+    np.testing.assert_allclose(model.compensate(raw, temps), direct, rtol=1e-14)
+
+
+def test_compensate_warns_once_for_the_whole_record(monkeypatch, cal, exp):
+    raw = pipeline.readings(exp.turntable)
+    hot = np.full(len(raw), cal.temperature.temperature_range[1] + 5.0)
+    monkeypatch.setattr(_checks, "CHUNK_ROWS", SMALL_CHUNK)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        cal.temperature.compensate(raw, hot)
+    messages = [str(w.message) for w in caught
+                if issubclass(w.category, temperature.TemperatureRangeWarning)]
+    assert len(messages) == 1 and messages[0].startswith(f"{len(raw)} of {len(raw)} ")
+
+
+def test_calibration_apply_in_chunks_is_the_same(monkeypatch, exp):
+    aligned = pipeline.calibrate_experiment(exp, align=True)
+    rec = exp.turntable
+    whole, parts = chunked(monkeypatch, lambda: pipeline.calibrated_field(aligned, rec))
+    np.testing.assert_array_equal(parts, whole)
+    with pytest.raises(ValueError, match=r"raw: expected shape \(\.\.\., 3\)"):
+        aligned.apply(np.zeros((5000, 4)), 20.0)
+
+
+def test_pooled_table3_is_the_whole_records_table3():
+    rng = np.random.default_rng(1)
+    n = 1001
+    ref = rng.normal(size=(n, 3)) * 3e4
+    m = ref + rng.normal(size=(n, 3)) * 100.0
+    pitch, roll, p_ref, r_ref = rng.uniform(-3, 3, size=(4, n))
+    valid = rng.random(n) > 0.1
+    whole = metrics.table3(m, ref, 5e4, pitch, roll, p_ref, r_ref, valid=valid)
+    cuts = [slice(0, 10), slice(10, 600), slice(600, n)]
+    pooled = metrics.pooled_table3([metrics.table3(m[s], ref[s], 5e4, pitch[s], roll[s],
+                                                   p_ref[s], r_ref[s], valid=valid[s])
+                                    for s in cuts])
+    np.testing.assert_allclose(pooled[["error", "percent"]], whole[["error", "percent"]],
+                               rtol=1e-13)
+    assert pooled.attrs == whole.attrs
+    assert metrics.pooled_table3([whole]) is whole
+    with pytest.raises(ValueError, match="parts"):
+        metrics.pooled_table3([])
+
+
+def test_evaluate_in_chunks_is_the_same(monkeypatch, cal, exp):
+    rec = exp.turntable
+    m = pipeline.calibrated_field(cal, rec)
+    whole, parts = chunked(monkeypatch, lambda: pipeline.evaluate(m, rec, exp.reference))
+    np.testing.assert_allclose(parts[["error", "percent"]], whole[["error", "percent"]],
+                               rtol=1e-12)
+    assert parts.attrs == whole.attrs
+    hint = np.zeros(len(rec))
+    np.testing.assert_allclose(pipeline.evaluate(m, rec, exp.reference, pitch_hint=hint)
+                               ["error"], whole["error"], rtol=1e-12)
+
+
+def test_evaluate_names_wrong_shapes(exp):
+    rec = exp.turntable
+    with pytest.raises(ValueError, match=rf"m_body: expected shape \({len(rec)}, 3\)"):
+        pipeline.evaluate(np.zeros((len(rec) - 1, 3)), rec, exp.reference)
+    with pytest.raises(ValueError, match="pitch_hint: expected one pitch or one per sample"):
+        pipeline.evaluate(np.zeros((len(rec), 3)), rec, exp.reference,
+                          pitch_hint=np.zeros((len(rec), 1)))
+
+
+def test_attitude_table_in_chunks_is_the_same_and_warns_once(monkeypatch, cal, exp):
+    rec = exp.turntable
+    cone = np.deg2rad(60.0)  # wider than the field's inclination: the north headings inside
+
+    def solve():
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            table = pipeline.attitude_table(cal, rec, exp.reference, min_axis_field_angle=cone)
+        return table, [str(w.message) for w in caught
+                       if issubclass(w.category, attitude.SingularGeometryWarning)]
+
+    (whole, said), (parts, said_parts) = chunked(monkeypatch, solve)
+    np.testing.assert_allclose(parts.to_numpy(float), whole.to_numpy(float), rtol=1e-12,
+                               atol=1e-12)
+    assert list(parts.columns) == list(whole.columns)
+    inside = int((whole["valid"] == 0).sum())
+    assert inside > 0
+    assert said == said_parts and len(said) == 1
+    assert said[0].startswith(f"{inside} of {len(rec)} sample(s)")
+
+
+def test_report_figures_draw_every_kth_sample_of_a_long_record(monkeypatch, cal, exp):
+    rep = pipeline.report(exp, cal, solve_flight=False)
+    monkeypatch.setattr(pipeline, "FIGURE_SAMPLES", 1000)
+    figs = pipeline.report_figures(exp, cal, rep.table3, rep.attitude)
+    fig = figs["field_after"]()
+    assert fig._suptitle.get_text() == f"1 sample in 3 drawn (960 of {len(exp.turntable)})"
+    drawn = sum(len(line.get_xdata()) for line in fig.axes[0].lines if line.get_marker() == ".")
+    assert drawn == 960
+    errors = figs["attitude_errors"]()
+    assert errors._suptitle.get_text().startswith("1 sample in 3 drawn")
+    monkeypatch.undo()
+    whole = pipeline.report_figures(exp, cal, rep.table3, rep.attitude)["field_after"]()
+    assert whole._suptitle is None
+
+
+def test_attitude_table_warns_once_of_temperatures_outside_the_range(monkeypatch, cal, exp):
+    hot = exp.turntable.assign(temperature_C=cal.temperature.temperature_range[1] + 5.0)
+    monkeypatch.setattr(_checks, "CHUNK_ROWS", SMALL_CHUNK)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        pipeline.attitude_table(cal, hot, exp.reference)
+    said = [str(w.message) for w in caught
+            if issubclass(w.category, temperature.TemperatureRangeWarning)]
+    assert len(said) == 1 and said[0].startswith(f"{len(hot)} of {len(hot)} sample(s)")
