@@ -631,8 +631,10 @@ def check_field_magnitude(path, record, ref, fmt=io.DEFAULT_FORMAT):
     KeyError
         A field column the record lacks.
     """
-    magnitude = float(np.median(np.linalg.norm(record[io.FIELD_COLUMNS].to_numpy(float),
-                                               axis=1)))
+    squares = np.zeros(len(record))  # column by column: no (N, 3) copy of a long record
+    for column in io.FIELD_COLUMNS:
+        squares += record[column].to_numpy(float) ** 2
+    magnitude = float(np.median(np.sqrt(squares, out=squares)))
     lo, hi = ref.total_nT / PLAUSIBLE_FIELD_FACTOR, ref.total_nT * PLAUSIBLE_FIELD_FACTOR
     if not lo <= magnitude <= hi:
         raise io.InputError(
