@@ -541,6 +541,7 @@ def report_memory(csv_mb, seed):
         _, baseline = _run_for_peak_rss("import matplotlib.pyplot, pandas, projmag.cli, "
                                         "projmag.pipeline, projmag.plotting, "
                                         "projmag.calibration_file", [], Path(tmp), "imports")
+        attitude = attitude_command_memory(folder, settings, rows, Path(tmp))
     return {
         "description": (
             f"projmag report --quiet on a simulated experiment whose turntable.csv "
@@ -549,7 +550,51 @@ def report_memory(csv_mb, seed):
         "rows": rows, "csv_bytes": csv_bytes, "exit_code": code, "stderr_tail": error,
         "peak_rss_bytes": peak, "ratio": peak / csv_bytes,
         "imports_rss_bytes": baseline, "write_s": write_s, "report_s": report_s,
+        "attitude_command": attitude,
     }
+
+
+#: Columns of the attitude table of a record with time and reference angles: seven float64
+#: and ``valid`` (int8), bytes per sample.
+ATTITUDE_OUTPUT_BYTES_PER_ROW = 7 * 8 + 1
+
+
+def attitude_command_memory(folder, settings, rows, tmp):
+    """Peak RSS of ``projmag attitude`` beyond its inputs and outputs, per sample.
+
+    The experiment of :func:`report_memory` is calibrated (``projmag calibrate``, not
+    measured), then solved as a turntable (sample by sample) and as a flight (the same
+    record named as the flight, solved as a series). Beyond = peak RSS - the RSS of an
+    interpreter importing what ``attitude`` imports - the records held (8 bytes per cell;
+    loading an experiment reads its turntable and its flight) - the attitude table.
+    """
+    from projmag import experiment, io
+
+    calibrated = tmp / "calibrated"
+    code, _ = _run_for_peak_rss("from projmag.cli import main; sys.exit(main(sys.argv[3:]))",
+                                ["calibrate", str(folder / "experiment.toml"), "--out",
+                                 str(calibrated), "--quiet"], tmp, "calibrate")
+    _, baseline = _run_for_peak_rss("import pandas, projmag.cli, projmag.pipeline, "
+                                    "projmag.calibration_file", [], tmp, "attitude-imports")
+    columns = len(io.read_record(folder / "turntable.csv", "turntable").columns)
+    settings["files"]["flight"] = "turntable.csv"
+    io.write_text(experiment.to_toml(settings), folder / "as_flight.toml")
+    out = {"rows": rows, "calibrate_exit_code": code, "imports_rss_bytes": baseline,
+           "record_bytes": rows * columns * 8,
+           "output_bytes": rows * ATTITUDE_OUTPUT_BYTES_PER_ROW}
+    for record, toml, held in (("turntable", "experiment.toml", 1),
+                               ("flight", "as_flight.toml", 2)):
+        t = time.perf_counter()
+        code, peak = _run_for_peak_rss(
+            "from projmag.cli import main; sys.exit(main(sys.argv[3:]))",
+            ["attitude", str(folder / toml), "--calibration", str(calibrated /
+             "calibration.json"), "--record", record, "--out", str(tmp / f"att-{record}"),
+             "--quiet"], tmp, f"attitude-{record}")
+        beyond = peak - baseline - held * out["record_bytes"] - out["output_bytes"]
+        out[record] = {"exit_code": code, "peak_rss_bytes": peak, "records_held": held,
+                       "beyond_bytes_per_sample": beyond / rows,
+                       "seconds": time.perf_counter() - t}
+    return out
 
 
 def code_sha256():
@@ -617,6 +662,19 @@ def evaluate_targets(results):
             f"{rep['csv_bytes'] / 2**20:.0f} MiB, exit code {rep['exit_code']})",
             "value": rep["ratio"],
             "pass": bool(rep["exit_code"] == 0 and rep["ratio"] <= TARGET_REPORT_RSS_RATIO)})
+        att = rep.get("attitude_command") or {}
+        for record in ("turntable", "flight"):
+            if record in att:
+                r = att[record]
+                rows.append({
+                    "benchmark": f"attitude command ({record})",
+                    "target": "peak resident memory of `projmag attitude` beyond imports, "
+                    f"records and output <= {TARGET_ATTITUDE_EXTRA_BYTES_PER_SAMPLE:g} "
+                    "B/sample", "measured": f"{r['beyond_bytes_per_sample']:.1f} B/sample "
+                    f"({r['peak_rss_bytes'] / 2**20:.0f} MiB peak, {att['rows']} rows, exit "
+                    f"code {r['exit_code']})", "value": r["beyond_bytes_per_sample"],
+                    "pass": bool(r["exit_code"] == 0 and r["beyond_bytes_per_sample"]
+                                 <= TARGET_ATTITUDE_EXTRA_BYTES_PER_SAMPLE)})
     for b in results["benchmarks"]:
         if b.get("slope") is not None:
             rows.append({

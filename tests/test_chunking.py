@@ -10,7 +10,7 @@ import warnings
 import numpy as np
 import pytest
 
-from projmag import _checks, attitude, experiment, metrics, pipeline, temperature
+from projmag import _checks, attitude, dynamics, experiment, metrics, pipeline, temperature
 
 SMALL_CHUNK = 1000  # the shipped turntable's 2880 rows: two chunks and a remainder
 
@@ -170,3 +170,42 @@ def test_attitude_table_warns_once_of_temperatures_outside_the_range(monkeypatch
     said = [str(w.message) for w in caught
             if issubclass(w.category, temperature.TemperatureRangeWarning)]
     assert len(said) == 1 and said[0].startswith(f"{len(hot)} of {len(hot)} sample(s)")
+
+
+@pytest.mark.parametrize("predictor", attitude.PREDICTORS)
+@pytest.mark.parametrize("rows", [1, 7, 1000])
+def test_series_in_chunks_is_the_whole_series(monkeypatch, cal, exp, predictor, rows):
+    flight = exp.flight
+    m = pipeline.calibrated_field(cal, flight)
+    m[[100, 101, 102, 999, 1000]] = np.nan  # non-finite samples, one run across a chunk edge
+    m[5000, 1] = 1e5  # beyond the field: no real root, ambiguous from here on
+    yaw = np.deg2rad(flight["yaw_deg"].to_numpy())
+    pitch0 = np.deg2rad(flight["pitch_deg"].iloc[0])
+    whole, parts = chunked(monkeypatch, lambda: attitude.solve_attitude_series(
+        m, yaw, exp.reference.enu, pitch0, predictor=predictor))
+    if rows != SMALL_CHUNK:
+        monkeypatch.setattr(_checks, "CHUNK_ROWS", rows)
+        parts = attitude.solve_attitude_series(m, yaw, exp.reference.enu, pitch0,
+                                               predictor=predictor)
+    for name in ("pitch", "roll", "valid", "has_root", "axis_field_angle", "ambiguous"):
+        np.testing.assert_array_equal(getattr(parts, name), getattr(whole, name), name)
+    assert np.flatnonzero(whole.ambiguous)[0] == 5000 and whole.ambiguous[5000:].all()
+    assert not whole.has_root[5000] and np.isnan(whole.pitch[100])
+
+
+def test_flight_attitude_table_in_chunks_is_the_same(monkeypatch, cal, exp):
+    whole, parts = chunked(monkeypatch, lambda: pipeline.attitude_table(
+        cal, exp.flight, exp.reference, series=True))
+    np.testing.assert_allclose(parts.to_numpy(float), whole.to_numpy(float), rtol=1e-12,
+                               atol=1e-12)
+
+
+def test_median_spin_rate_in_chunks_is_the_whole_series(monkeypatch, exp):
+    roll = np.deg2rad(exp.flight["roll_deg"].to_numpy())
+    t = exp.flight["time_s"].to_numpy()
+    expected = float(np.median(np.abs(dynamics.spin_rate(roll, t))))
+    for rows in (1, 7, SMALL_CHUNK):
+        monkeypatch.setattr(_checks, "CHUNK_ROWS", rows)
+        assert dynamics.median_spin_rate(roll, t) == pytest.approx(expected, rel=1e-9)
+    with pytest.raises(ValueError, match="roll, time_s"):
+        dynamics.median_spin_rate(roll[:1], t[:1])

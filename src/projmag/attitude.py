@@ -34,7 +34,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from projmag._checks import as_float_array, broadcast_shape
+from projmag._checks import as_float_array, broadcast_shape, row_chunks
 from projmag.frames import wrap_2pi, wrap_pi
 
 TWO_PI = 2.0 * np.pi
@@ -644,20 +644,28 @@ def series_root_choice(plus, minus, pitch0, predictor="previous", rho=None):
     if cand.ndim != 2:
         raise ValueError(f"plus, minus: expected 1-D arrays of equal length, got {cand.shape}")
     n = cand.shape[0]
-    if n == 0:
-        return np.zeros(0, dtype=np.intp)
     pitch0 = float(pitch0)
     if predictor == "printed":
         if rho is None:
             raise ValueError("rho: the printed rule needs rho of Eq. (29) (printed_rho)")
         rho = np.broadcast_to(as_float_array("rho", rho), (n,))
-        first = np.intp(0 if rho[0] > pitch0 else 1)
+    return _choice_sequence(cand, pitch0, predictor, rho)
+
+
+def _choice_sequence(cand, pitch0, predictor, rho, known=()):
+    """:func:`series_root_choice` on candidates ``cand`` (N, 2); ``known``: the root indices
+    of the first samples, already chosen (a record solved in parts carries the last one or
+    two samples of the previous part over in front of the next)."""
+    n = cand.shape[0]
+    if n == 0:
+        return np.zeros(0, dtype=np.intp)
+    if predictor == "printed":
         maps = np.empty((n, 2), dtype=np.intp)
-        maps[0] = first
+        maps[0] = known[0] if known else np.intp(0 if rho[0] > pitch0 else 1)
         # from state s at k-1: theta[k-1] = cand[k-1, s]
         maps[1:] = np.where(rho[1:, None] > cand[:-1], 0, 1)
         return _compose_prefix(maps)[:, 0]
-    first = _nearest(cand[0], pitch0)
+    first = known[0] if known else _nearest(cand[0], pitch0)
     if predictor == "previous":
         maps = np.empty((n, 2), dtype=np.intp)
         maps[0] = first
@@ -667,7 +675,7 @@ def series_root_choice(plus, minus, pitch0, predictor="previous", rho=None):
     maps = np.empty((n, 4), dtype=np.intp)
     maps[0] = 2 * first + first
     if n > 1:
-        j1 = _nearest(cand[1], cand[0, first], tie=first)
+        j1 = known[1] if len(known) > 1 else _nearest(cand[1], cand[0, first], tie=first)
         maps[1] = 2 * j1 + first
     if n > 2:
         a = np.array([0, 0, 1, 1])  # j[k-1] for states 0..3
@@ -678,6 +686,104 @@ def series_root_choice(plus, minus, pitch0, predictor="previous", rho=None):
         j = _nearest(cand[2:, None, :], hint, tie=a)
         maps[2:] = 2 * j + a
     return _compose_prefix(maps)[:, 0] // 2
+
+
+class SeriesSolver:
+    """:func:`solve_attitude_series` one part of a record at a time, in time order: the
+    root rule's state, the last finite roots and the ambiguity carry from part to part, so
+    the parts' solutions are the whole record's, with the memory of one part.
+
+    Parameters
+    ----------
+    pitch0 : float
+        Prior pitch of the record's first sample (launch elevation), rad.
+    predictor : {"previous", "linear", "printed"}, optional
+        As in :func:`series_root_choice`.
+    min_axis_field_angle : float, optional
+        As in :func:`solve_attitude`, rad.
+    field_noise_nT : float, optional
+        As in :func:`solve_attitude_series`, nT.
+
+    Raises
+    ------
+    ValueError
+        ``pitch0`` not one finite number, ``predictor`` unknown, or
+        ``min_axis_field_angle`` or ``field_noise_nT`` negative or non-finite.
+
+    Examples
+    --------
+    Two halves solved in turn give the whole record's solution:
+
+    >>> import numpy as np
+    >>> m = np.array([[1e4, 2e4 * np.sin(t), -4e4] for t in np.linspace(0, 6, 9)])
+    >>> nav = np.array([0.0, 3e4, -4e4])
+    >>> whole = solve_attitude_series(m, 0.0, nav, pitch0=0.0)
+    >>> solver = SeriesSolver(pitch0=0.0)
+    >>> parts = [solver.next(m[s], np.zeros(len(m[s])), nav) for s in (slice(0, 4), slice(4, 9))]
+    >>> bool(np.array_equal(np.concatenate([p.pitch for p in parts]), whole.pitch))
+    True
+    """
+
+    def __init__(self, pitch0, predictor="previous",
+                 min_axis_field_angle=DEFAULT_MIN_AXIS_FIELD_ANGLE,
+                 field_noise_nT=DEFAULT_FIELD_NOISE_NT):
+        if predictor not in PREDICTORS:
+            raise ValueError(f"predictor: expected one of {PREDICTORS}, got {predictor!r}")
+        p0 = as_float_array("pitch0", pitch0)
+        if p0.ndim != 0 or not np.isfinite(p0):
+            raise ValueError(f"pitch0: expected one finite prior pitch (rad), got {pitch0!r}")
+        self.pitch0, self.predictor = float(p0), predictor
+        self.min_angle = _check_min_angle(min_axis_field_angle)
+        self.noise = _check_noise(field_noise_nT)
+        self._fill = (self.pitch0, self.pitch0)  # roots of the last finite sample so far
+        self._ambiguous = False  # an ambiguous sample so far: the rest stays ambiguous
+        self._context = np.zeros((0, 2)), np.zeros(0, dtype=np.intp)  # last samples' roots
+
+    def next(self, m_body, yaw, m_nav):
+        """The solution of the record's next samples.
+
+        Parameters
+        ----------
+        m_body : numpy.ndarray, shape (n, 3)
+            The next samples' body field, nT, in time order.
+        yaw : numpy.ndarray, shape (n,)
+            Their yaw, rad.
+        m_nav : numpy.ndarray, shape (3,) or (n, 3)
+            The reference field, nT (checked, as :func:`solve_attitude_series` passes it).
+
+        Returns
+        -------
+        AttitudeSolution
+            Of these samples, as :func:`solve_attitude_series` solves them within the whole
+            record.
+        """
+        n = m_body.shape[0]
+        yaw_terms = _yaw_terms(yaw, m_nav)
+        plus, minus, has_root, ambiguous = _roots(m_body[:, 1], yaw_terms[2], m_nav[..., 2],
+                                                  self.noise)
+        finite = np.all(np.isfinite(m_body), axis=-1) & np.isfinite(yaw)
+        ambiguous = np.logical_or.accumulate(ambiguous & finite) | self._ambiguous
+        rho = printed_rho(yaw, m_nav) if self.predictor == "printed" else None
+        # a non-finite sample carries the last finite sample's roots, so it keeps the state
+        ok = finite & np.isfinite(plus) & np.isfinite(minus)
+        last = np.maximum.accumulate(np.where(ok, np.arange(n), -1))
+        fill = np.stack([np.where(last >= 0, roots[np.maximum(last, 0)], carried)
+                         for roots, carried in zip((plus, minus), self._fill, strict=True)],
+                        axis=-1)
+        cand, known = self._context
+        k = len(known)
+        rho_ext = None if rho is None else np.concatenate([np.full(k, np.nan), rho])
+        choice = _choice_sequence(np.concatenate([cand, fill]), self.pitch0, self.predictor,
+                                  rho_ext, known=tuple(known))[k:]
+        if n:
+            keep = 2 if self.predictor == "linear" else 1
+            self._fill = (float(fill[-1, 0]), float(fill[-1, 1]))
+            self._ambiguous = bool(ambiguous[-1])
+            self._context = (np.concatenate([cand, fill])[-keep:],
+                             np.concatenate([known, choice])[-keep:])
+        pitch = np.where(choice == 0, plus, minus)
+        return _finish(m_body, yaw_terms, m_nav, pitch, has_root, finite, ambiguous,
+                       self.min_angle)
 
 
 def solve_attitude_series(
@@ -751,23 +857,22 @@ def solve_attitude_series(
     if m_nav.shape not in ((3,), (n, 3)):
         raise ValueError(f"m_nav: expected shape (3,) or ({n}, 3), got {m_nav.shape}")
     yaw = np.broadcast_to(yaw, (n,))
-    yaw_terms = _yaw_terms(yaw, m_nav)
-    plus, minus, has_root, ambiguous = _roots(m_body[:, 1], yaw_terms[2], m_nav[..., 2],
-                                              noise)
-    finite = np.all(np.isfinite(m_body), axis=-1) & np.isfinite(yaw)
-    ambiguous = np.logical_or.accumulate(ambiguous & finite) if n else ambiguous
-    rho = printed_rho(yaw, m_nav) if predictor == "printed" else None
-    # a non-finite sample carries the last finite sample's roots, so it keeps the state
-    ok = finite & np.isfinite(plus) & np.isfinite(minus)
-    last = np.maximum.accumulate(np.where(ok, np.arange(n), -1)) if n else np.zeros(0, int)
-    fill_p = np.where(last >= 0, plus[np.maximum(last, 0)], float(p0))
-    fill_m = np.where(last >= 0, minus[np.maximum(last, 0)], float(p0))
-    choice = series_root_choice(fill_p, fill_m, p0, predictor=predictor, rho=rho)
-    pitch = np.where(choice == 0, plus, minus)
-    sol = _finish(m_body, yaw_terms, m_nav, pitch, has_root, finite, ambiguous, min_angle)
+    solver = SeriesSolver(p0, predictor, min_angle, noise)
+    out = AttitudeSolution(pitch=np.empty(n), roll=np.empty(n), valid=np.empty(n, bool),
+                           has_root=np.empty(n, bool), axis_field_angle=np.empty(n),
+                           ambiguous=np.empty(n, bool))
+    counts = np.zeros(3, dtype=np.int64)
+    # a chunk of samples at a time, the rule's state carried over (SeriesSolver)
+    for rows in row_chunks(n):
+        nav = m_nav[rows] if m_nav.ndim > 1 else m_nav
+        part = solver.next(m_body[rows], yaw[rows], nav)
+        for name in _FIELDS:
+            getattr(out, name)[rows] = getattr(part, name)
+        finite = np.all(np.isfinite(m_body[rows]), axis=-1) & np.isfinite(yaw[rows])
+        counts += singular_counts(part, finite, min_angle)
     if warn:
-        warn_singular(singular_counts(sol, finite, min_angle), n, min_angle)
-    return sol
+        warn_singular(counts, n, min_angle)
+    return out
 
 
 def roll_error_gain(yaw, pitch, m_nav):

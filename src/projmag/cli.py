@@ -217,8 +217,10 @@ def _attitude(args):
     with pipeline.named_warnings(exp, kind):
         table = pipeline.experiment_attitude(exp, cal, kind, **options)
     progress.close()
-    _write_all(args, out, {target.name: table}, inputs)
     lags = exp.sensor_lags if kind == "flight" else None
+    del exp  # the records: only the table is held while it is written
+    gc.collect()  # the records' frames hold reference cycles: freed only when collected
+    _write_all(args, out, {target.name: table}, inputs)
     _say(args, f"wrote {target}: " + _attitude_line(table) + (
         "" if lags is None else f"; roll compensated for the stated lags (cut-off "
         f"{lags[0]:g} Hz, shell {lags[1]:g} s)"))

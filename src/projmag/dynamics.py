@@ -24,6 +24,7 @@ import numpy as np
 from scipy.signal import lfilter, lfilter_zi
 
 from projmag import attitude, frames
+from projmag._checks import row_chunks
 
 MU0 = 4e-7 * np.pi  # vacuum permeability, H/m
 #: spin (roll) axis of the body frame: y, as everywhere in this package
@@ -238,6 +239,45 @@ def spin_rate(roll, time_s, window=25):
     st, sr = moving_sum(tc), moving_sum(rc)
     slope = (moving_sum(tc * rc) - st * sr / n) / (moving_sum(tc * tc) - st ** 2 / n)
     return slope / (2 * np.pi)
+
+
+def median_spin_rate(roll, time_s, window=25):
+    """Median of ``|spin_rate(roll, time_s, window)|`` (rev/s), one chunk of samples at a
+    time: a long flight's typical spin without the slope's temporaries for all of it.
+
+    Each chunk is extended by ``window`` samples on both sides, so every local line is the
+    one :func:`spin_rate` fits on the whole series (up to round-off).
+
+    Parameters
+    ----------
+    roll : array_like, shape (N,)
+        Roll in rad, in time order.
+    time_s : array_like, shape (N,)
+        Sample times, s, increasing.
+    window : int
+        Samples per local line, >= 2.
+
+    Returns
+    -------
+    float
+        rev/s.
+
+    Raises
+    ------
+    ValueError
+        As :func:`spin_rate`.
+    """
+    roll, t = np.asarray(roll, dtype=float), np.asarray(time_s, dtype=float)
+    if roll.ndim != 1 or roll.shape != t.shape or roll.size < 2:
+        raise ValueError(f"roll, time_s: expected two series of the same length >= 2, got "
+                         f"{roll.shape} and {t.shape}")
+    n, w = roll.size, int(window)
+    rates = np.empty(n)
+    for rows in row_chunks(n):
+        a, b = rows.start, min(rows.stop, n)
+        lo, hi = max(a - w, 0), min(b + w, n)
+        rates[a:b] = np.abs(spin_rate(roll[lo:hi], t[lo:hi], window)[a - lo:b - lo])
+    return float(np.median(rates))
 
 
 def compensate_field(m_body, spin_Hz, cutoff_Hz=0.0, eddy_time_constant_s=0.0):

@@ -266,10 +266,16 @@ class RecordFormat:
         Returns
         -------
         list of three (N,) float arrays
-            Our body x, y, z, nT.
+            Our body x, y, z, nT; a float column already in nT on our axis is returned
+            itself, not copied.
         """
-        return [sign * (np.asarray(columns[i], dtype=float) * self.scale_nT)
-                for i, sign in parse_axes(self.axes)]
+        out = []
+        for i, sign in parse_axes(self.axes):
+            column = np.asarray(columns[i], dtype=float)
+            # nT on our axis as it stands: the column itself (1 * (x * 1.0) is x, bit for bit)
+            same = sign == 1 and self.scale_nT == 1.0
+            out.append(column if same else sign * (column * self.scale_nT))
+        return out
 
 
 DEFAULT_FORMAT = RecordFormat()

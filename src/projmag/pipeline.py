@@ -773,7 +773,8 @@ def attitude_table(cal: Calibration, record: pd.DataFrame, ref: ReferenceField,
                 raise ValueError("pitch0: a flight without reference pitch needs the first "
                                  "pitch (the launch elevation), e.g. --pitch0 45")
             pitch0 = np.deg2rad(float(record["pitch_deg"].iloc[0]))
-        if lags is not None and "time_s" not in record:
+    if series and lags is not None:  # the spin rate is estimated from the whole roll series
+        if "time_s" not in record:
             raise ValueError("time_s: compensating the stated sensor and shell lags "
                              "needs the sample times (a time column)")
         yaw = np.deg2rad(record["yaw_deg"].to_numpy(dtype=float))
@@ -781,13 +782,15 @@ def attitude_table(cal: Calibration, record: pd.DataFrame, ref: ReferenceField,
                                             pitch0, predictor=predictor,
                                             min_axis_field_angle=min_axis_field_angle,
                                             warn=True)
-        if spin is not None:
-            noise = noise / dynamics.amplitude_gain(spin, *lags)
+        noise = noise / dynamics.amplitude_gain(spin, *lags)
         return pd.DataFrame(_attitude_columns(record, sol, m_body, yaw, ref, noise, sigmas),
                             copy=False)
-    # sample by sample, a chunk of rows at a time into columns allocated once: the
-    # calibrated field, the solution, its uncertainty and the errors are one chunk long
-    # (checked by `make bench`); the record's warnings are given once, for all of it
+    # a chunk of rows at a time into columns allocated once (a series with the root rule's
+    # state carried over, attitude.SeriesSolver): the calibrated field, the solution, its
+    # uncertainty and the errors are one chunk long (checked by `make bench`); the record's
+    # warnings are given once, for all of it
+    solver = (attitude.SeriesSolver(pitch0, predictor, min_axis_field_angle) if series
+              else None)
     if cal.temperature is not None and "temperature_C" in record:
         cal.temperature.warn_outside_range(record["temperature_C"].to_numpy(dtype=float))
     columns, counts = None, np.zeros(3, dtype=np.int64)
@@ -795,8 +798,11 @@ def attitude_table(cal: Calibration, record: pd.DataFrame, ref: ReferenceField,
         chunk = record.iloc[rows]
         m_body = cal.apply(readings(chunk), temperatures(chunk), warn=False)
         yaw = np.deg2rad(chunk["yaw_deg"].to_numpy(dtype=float))
-        sol = attitude.solve_attitude(m_body, yaw, ref.enu,
-                                      min_axis_field_angle=min_axis_field_angle)
+        if solver is None:
+            sol = attitude.solve_attitude(m_body, yaw, ref.enu,
+                                          min_axis_field_angle=min_axis_field_angle)
+        else:
+            sol = solver.next(m_body, yaw, ref.enu)
         finite = np.isfinite(m_body).all(axis=-1) & np.isfinite(yaw)
         counts += attitude.singular_counts(sol, finite, min_axis_field_angle)
         part = _attitude_columns(chunk, sol, m_body, yaw, ref, noise, sigmas)
@@ -925,9 +931,8 @@ def experiment_attitude(exp, cal: Calibration, kind, pitch0=None, predictor="pre
         except ValueError as exc:
             raise io.InputError(f"{path}: {exc}") from None
     if kind == "flight" and lags is None and "time_s" in table and len(table) > 1:
-        spin = dynamics.spin_rate(np.deg2rad(table["roll_deg"].to_numpy()),
-                                  table["time_s"].to_numpy(dtype=float))
-        f = float(np.median(np.abs(spin)))
+        f = dynamics.median_spin_rate(np.deg2rad(table["roll_deg"].to_numpy()),
+                                      table["time_s"].to_numpy(dtype=float))
         if f > LAG_WARNING_SPIN_HZ:
             warnings.warn(
                 f"{path}: the flight spins at a median {f:.3g} rev/s but [sensor] bandwidth_Hz and "
