@@ -250,12 +250,10 @@ def median_spin_rate(roll, time_s, window=25):
 
     Parameters
     ----------
-    roll : array_like, shape (N,)
-        Roll in rad, in time order.
-    time_s : array_like, shape (N,)
-        Sample times, s, increasing.
+    roll, time_s : array_like, shape (N,)
+        Roll (rad) and sample times (s), as for :func:`spin_rate`.
     window : int
-        Samples per local line, >= 2.
+        As for :func:`spin_rate`.
 
     Returns
     -------
