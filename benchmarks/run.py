@@ -557,14 +557,23 @@ def report_memory(csv_mb, seed):
 #: Columns of the attitude table of a record with time and reference angles: seven float64
 #: and ``valid`` (int8), bytes per sample.
 ATTITUDE_OUTPUT_BYTES_PER_ROW = 7 * 8 + 1
+#: The sensor and shell lags stated for the third flight case (a 1 kHz channel, a 0.3 ms
+#: shell), so that the lag compensation's two passes are measured too.
+LAGS = (1000.0, 3e-4)
+#: (case, --record, experiment file, records held): the turntable solved sample by sample,
+#: the same record as a flight, and as a flight with stated lags.
+ATTITUDE_CASES = (("turntable", "turntable", "experiment.toml", 1),
+                  ("flight", "flight", "as_flight.toml", 2),
+                  ("flight with lags", "flight", "as_lagged_flight.toml", 2))
 
 
 def attitude_command_memory(folder, settings, rows, tmp):
     """Peak RSS of ``projmag attitude`` beyond its inputs and outputs, per sample.
 
     The experiment of :func:`report_memory` is calibrated (``projmag calibrate``, not
-    measured), then solved as a turntable (sample by sample) and as a flight (the same
-    record named as the flight, solved as a series). Beyond = peak RSS - the RSS of an
+    measured), then solved as a turntable (sample by sample), as a flight (the same
+    record named as the flight, solved as a series) and as a flight with stated lags
+    (:data:`LAGS`, compensated in two passes). Beyond = peak RSS - the RSS of an
     interpreter importing what ``attitude`` imports - the records held (8 bytes per cell;
     loading an experiment reads its turntable and its flight) - the attitude table.
     """
@@ -579,21 +588,23 @@ def attitude_command_memory(folder, settings, rows, tmp):
     columns = len(io.read_record(folder / "turntable.csv", "turntable").columns)
     settings["files"]["flight"] = "turntable.csv"
     io.write_text(experiment.to_toml(settings), folder / "as_flight.toml")
+    settings.setdefault("sensor", {}).update(bandwidth_Hz=LAGS[0],
+                                             shell_eddy_time_constant_s=LAGS[1])
+    io.write_text(experiment.to_toml(settings), folder / "as_lagged_flight.toml")
     out = {"rows": rows, "calibrate_exit_code": code, "imports_rss_bytes": baseline,
            "record_bytes": rows * columns * 8,
            "output_bytes": rows * ATTITUDE_OUTPUT_BYTES_PER_ROW}
-    for record, toml, held in (("turntable", "experiment.toml", 1),
-                               ("flight", "as_flight.toml", 2)):
+    for case, record, toml, held in ATTITUDE_CASES:
         t = time.perf_counter()
         code, peak = _run_for_peak_rss(
             "from projmag.cli import main; sys.exit(main(sys.argv[3:]))",
             ["attitude", str(folder / toml), "--calibration", str(calibrated /
-             "calibration.json"), "--record", record, "--out", str(tmp / f"att-{record}"),
-             "--quiet"], tmp, f"attitude-{record}")
+             "calibration.json"), "--record", record, "--out", str(tmp / f"att-{case}"),
+             "--quiet"], tmp, f"attitude-{case}")
         beyond = peak - baseline - held * out["record_bytes"] - out["output_bytes"]
-        out[record] = {"exit_code": code, "peak_rss_bytes": peak, "records_held": held,
-                       "beyond_bytes_per_sample": beyond / rows,
-                       "seconds": time.perf_counter() - t}
+        out[case] = {"exit_code": code, "peak_rss_bytes": peak, "records_held": held,
+                     "beyond_bytes_per_sample": beyond / rows,
+                     "seconds": time.perf_counter() - t}
     return out
 
 
@@ -663,11 +674,11 @@ def evaluate_targets(results):
             "value": rep["ratio"],
             "pass": bool(rep["exit_code"] == 0 and rep["ratio"] <= TARGET_REPORT_RSS_RATIO)})
         att = rep.get("attitude_command") or {}
-        for record in ("turntable", "flight"):
-            if record in att:
-                r = att[record]
+        for case, *_ in ATTITUDE_CASES:
+            if case in att:
+                r = att[case]
                 rows.append({
-                    "benchmark": f"attitude command ({record})",
+                    "benchmark": f"attitude command ({case})",
                     "target": "peak resident memory of `projmag attitude` beyond imports, "
                     f"records and output <= {TARGET_ATTITUDE_EXTRA_BYTES_PER_SAMPLE:g} "
                     "B/sample", "measured": f"{r['beyond_bytes_per_sample']:.1f} B/sample "

@@ -200,12 +200,31 @@ def test_flight_attitude_table_in_chunks_is_the_same(monkeypatch, cal, exp):
                                atol=1e-12)
 
 
-def test_median_spin_rate_in_chunks_is_the_whole_series(monkeypatch, exp):
+def test_spin_rate_in_chunks_is_the_whole_series(monkeypatch, exp):
     roll = np.deg2rad(exp.flight["roll_deg"].to_numpy())
     t = exp.flight["time_s"].to_numpy()
-    expected = float(np.median(np.abs(dynamics.spin_rate(roll, t))))
+    whole = dynamics.spin_rate(roll, t)
     for rows in (1, 7, SMALL_CHUNK):
         monkeypatch.setattr(_checks, "CHUNK_ROWS", rows)
-        assert dynamics.median_spin_rate(roll, t) == pytest.approx(expected, rel=1e-9)
-    with pytest.raises(ValueError, match="roll, time_s"):
-        dynamics.median_spin_rate(roll[:1], t[:1])
+        np.testing.assert_allclose(dynamics.spin_rate(roll, t), whole, rtol=1e-9)
+
+
+def test_lag_compensated_flight_in_chunks_is_the_same(monkeypatch, cal, exp):
+    lags = (1000.0, 3e-4)
+    whole, parts = chunked(monkeypatch, lambda: pipeline.attitude_table(
+        cal, exp.flight, exp.reference, series=True, lags=lags))
+    # the spin rate's local lines are centred on each chunk instead of the whole record:
+    # 6e-10 relative in the spin, 1.4e-8 deg in the compensated roll on this flight
+    np.testing.assert_allclose(parts.to_numpy(float), whole.to_numpy(float), rtol=0,
+                               atol=1e-7)
+    late = pipeline.attitude_table(cal, exp.flight, exp.reference, series=True)
+    assert not np.allclose(late["roll_deg"], whole["roll_deg"])  # the lags were compensated
+    m = pipeline.calibrated_field(cal, exp.flight)
+    args = (m, np.deg2rad(exp.flight["yaw_deg"].to_numpy()), exp.reference.enu,
+            exp.flight["time_s"].to_numpy(), np.deg2rad(exp.flight["pitch_deg"].iloc[0]), *lags)
+    sol, spin = dynamics.compensated_attitude(*args)
+    monkeypatch.setattr(_checks, "CHUNK_ROWS", 1)
+    sol_1, spin_1 = dynamics.compensated_attitude(*args)
+    np.testing.assert_allclose(spin_1, spin, rtol=1e-8)
+    np.testing.assert_allclose(sol_1.roll, sol.roll, rtol=0, atol=1e-9)
+    np.testing.assert_array_equal(sol_1.valid, sol.valid)

@@ -490,8 +490,11 @@ def test_real_sigterm_mid_publish_exits_143_and_leaves_the_previous_set(seed_set
     assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL  # handler restored
 
 
+#: A background job of a non-interactive shell starts with SIGINT ignored, and so would
+#: this child; Ctrl-C reaches a command run from a terminal with Python's default handler.
 CHILD = """
-import sys, time
+import signal, sys, time
+signal.signal(signal.SIGINT, signal.default_int_handler)
 from projmag import cli, io
 real = io._write_into
 def slow(folder, name, content):
@@ -523,8 +526,17 @@ def test_a_signal_from_outside_mid_publish(seed_sets, seed1_out, signum, code):
     assert leftovers(seed1_out.parent) == []
 
 
+@pytest.fixture
+def sigint_as_from_a_terminal():
+    """Python's Ctrl-C handler, also where the tests run as a background job of a
+    non-interactive shell (which starts them with SIGINT ignored)."""
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    yield
+    signal.signal(signal.SIGINT, previous)
+
+
 def test_ctrl_c_during_the_swap_is_deferred_until_the_new_set_is_in_place(
-        seed_sets, seed1_out, monkeypatch, capsys):
+        seed_sets, seed1_out, monkeypatch, capsys, sigint_as_from_a_terminal):
     real = io._exchange
 
     def swap(a, b):

@@ -373,6 +373,37 @@ class AttitudeSolution:
     axis_field_angle: np.ndarray
     ambiguous: np.ndarray
 
+    @classmethod
+    def empty(cls, shape):
+        """A solution of ``shape`` to be filled a chunk at a time (:meth:`put`).
+
+        Parameters
+        ----------
+        shape : tuple of int
+            The record's shape.
+
+        Returns
+        -------
+        AttitudeSolution
+            Uninitialised arrays.
+        """
+        return cls(pitch=np.empty(shape), roll=np.empty(shape), valid=np.empty(shape, bool),
+                   has_root=np.empty(shape, bool), axis_field_angle=np.empty(shape),
+                   ambiguous=np.empty(shape, bool))
+
+    def put(self, rows, part):
+        """Write the solution ``part`` of some samples into their ``rows``.
+
+        Parameters
+        ----------
+        rows : slice or tuple of slices
+            Where the part's samples are in this solution.
+        part : AttitudeSolution
+            Their solution.
+        """
+        for name in _FIELDS:
+            getattr(self, name)[rows] = getattr(part, name)
+
 
 def _broadcast_shape(shape, name, other, other_desc):
     try:
@@ -532,9 +563,7 @@ def solve_attitude(
     yaw, hint = np.broadcast_to(yaw, shape), np.broadcast_to(hint, shape)
     if m_nav.ndim > 1:  # else a (3,) reference field enters as three scalars
         m_nav = np.broadcast_to(m_nav, (*shape, 3))
-    out = AttitudeSolution(pitch=np.empty(shape), roll=np.empty(shape),
-                           valid=np.empty(shape, bool), has_root=np.empty(shape, bool),
-                           axis_field_angle=np.empty(shape), ambiguous=np.empty(shape, bool))
+    out = AttitudeSolution.empty(shape)
     counts = np.zeros(3, dtype=np.int64)
     # chunks along the first axis: views of the (broadcast) inputs, never a copy of them
     per_row = int(np.prod(shape[1:])) if len(shape) > 1 else 1
@@ -544,8 +573,7 @@ def solve_attitude(
         nav = m_nav[rows] if m_nav.ndim > 1 else m_nav
         part, finite = _solve_chunk(m_body[rows], yaw[rows], nav, hint[rows], noise,
                                     min_angle)
-        for name in _FIELDS:
-            getattr(out, name)[rows] = getattr(part, name)
+        out.put(rows, part)
         counts += singular_counts(part, finite, min_angle)
     if warn:
         warn_singular(counts, int(np.prod(shape)), min_angle)
@@ -842,37 +870,56 @@ def solve_attitude_series(
         not real numbers, ``predictor`` unknown, or ``min_axis_field_angle`` or
         ``field_noise_nT`` negative or non-finite.
     """
+    m_body, yaw, m_nav = check_series_inputs(m_body, yaw, m_nav)
+    n = m_body.shape[0]
+    solver = SeriesSolver(pitch0, predictor, min_axis_field_angle, field_noise_nT)
+    out = AttitudeSolution.empty(n)
+    counts = np.zeros(3, dtype=np.int64)
+    # a chunk of samples at a time, the rule's state carried over (SeriesSolver)
+    for rows in row_chunks(n):
+        part = solver.next(m_body[rows], yaw[rows], m_nav[rows] if m_nav.ndim > 1 else m_nav)
+        out.put(rows, part)
+        finite = np.all(np.isfinite(m_body[rows]), axis=-1) & np.isfinite(yaw[rows])
+        counts += singular_counts(part, finite, solver.min_angle)
+    if warn:
+        warn_singular(counts, n, solver.min_angle)
+    return out
+
+
+def check_series_inputs(m_body, yaw, m_nav):
+    """A time series' field, yaw and reference field as :func:`solve_attitude_series`
+    takes them, checked: ``yaw`` broadcast to (N,).
+
+    Parameters
+    ----------
+    m_body : array_like, shape (N, 3)
+        Body field, nT.
+    yaw : array_like, shape (N,) or scalar
+        Yaw, rad.
+    m_nav : array_like, shape (3,) or (N, 3)
+        Reference field, nT.
+
+    Returns
+    -------
+    m_body, yaw, m_nav : numpy.ndarray
+        float64, shapes (N, 3), (N,) and (3,) or (N, 3).
+
+    Raises
+    ------
+    ValueError
+        A shape other than these, values that are not real numbers, or a zero or
+        non-finite ``m_nav``.
+    """
     m_body, m_nav = _as_vectors("m_body", m_body), _check_nav(m_nav)
     if m_body.ndim != 2:
         raise ValueError(f"m_body: expected a time series of shape (N, 3), got {m_body.shape}")
     n = m_body.shape[0]
-    min_angle = _check_min_angle(min_axis_field_angle)
-    noise = _check_noise(field_noise_nT)
-    p0 = as_float_array("pitch0", pitch0)
-    if p0.ndim != 0 or not np.isfinite(p0):
-        raise ValueError(f"pitch0: expected one finite prior pitch (rad), got {pitch0!r}")
     yaw = as_float_array("yaw", yaw)
     if yaw.ndim > 1 or (yaw.ndim == 1 and yaw.shape[0] != n):
         raise ValueError(f"yaw: expected a scalar or shape ({n},), got {yaw.shape}")
     if m_nav.shape not in ((3,), (n, 3)):
         raise ValueError(f"m_nav: expected shape (3,) or ({n}, 3), got {m_nav.shape}")
-    yaw = np.broadcast_to(yaw, (n,))
-    solver = SeriesSolver(p0, predictor, min_angle, noise)
-    out = AttitudeSolution(pitch=np.empty(n), roll=np.empty(n), valid=np.empty(n, bool),
-                           has_root=np.empty(n, bool), axis_field_angle=np.empty(n),
-                           ambiguous=np.empty(n, bool))
-    counts = np.zeros(3, dtype=np.int64)
-    # a chunk of samples at a time, the rule's state carried over (SeriesSolver)
-    for rows in row_chunks(n):
-        nav = m_nav[rows] if m_nav.ndim > 1 else m_nav
-        part = solver.next(m_body[rows], yaw[rows], nav)
-        for name in _FIELDS:
-            getattr(out, name)[rows] = getattr(part, name)
-        finite = np.all(np.isfinite(m_body[rows]), axis=-1) & np.isfinite(yaw[rows])
-        counts += singular_counts(part, finite, min_angle)
-    if warn:
-        warn_singular(counts, n, min_angle)
-    return out
+    return m_body, np.broadcast_to(yaw, (n,)), m_nav
 
 
 def roll_error_gain(yaw, pitch, m_nav):

@@ -24,7 +24,7 @@ import numpy as np
 from scipy.signal import lfilter, lfilter_zi
 
 from projmag import attitude, frames
-from projmag._checks import row_chunks
+from projmag._checks import as_float_array, row_chunks
 
 MU0 = 4e-7 * np.pi  # vacuum permeability, H/m
 #: spin (roll) axis of the body frame: y, as everywhere in this package
@@ -222,14 +222,28 @@ def spin_rate(roll, time_s, window=25):
     ValueError
         If the shapes differ, fewer than 2 samples are given or ``window`` < 2.
     """
-    roll = np.unwrap(np.asarray(roll, dtype=float))
-    t = np.asarray(time_s, dtype=float)
+    roll, t = np.asarray(roll, dtype=float), np.asarray(time_s, dtype=float)
     if roll.ndim != 1 or roll.shape != t.shape or roll.size < 2:
         raise ValueError(f"roll, time_s: expected two series of the same length >= 2, got "
                          f"{roll.shape} and {t.shape}")
     if int(window) < 2:
         raise ValueError(f"window: expected an integer >= 2, got {window!r}")
-    kernel = np.ones(min(int(window), roll.size))
+    # a chunk of samples at a time, each extended by a window on both sides, so every local
+    # line is the one fitted on the whole series (up to round-off) and the temporaries are
+    # one chunk long
+    n, w = roll.size, int(window)
+    out = np.empty(n)
+    for rows in row_chunks(n):
+        a, b = rows.start, min(rows.stop, n)
+        lo, hi = max(a - w, 0), min(b + w, n)
+        out[a:b] = _local_spin(roll[lo:hi], t[lo:hi], w)[a - lo:b - lo]
+    return out
+
+
+def _local_spin(roll, t, window):
+    """:func:`spin_rate` of one stretch, rev/s."""
+    roll = np.unwrap(roll)
+    kernel = np.ones(min(window, roll.size))
 
     def moving_sum(v):
         return np.convolve(v, kernel, mode="same")
@@ -239,43 +253,6 @@ def spin_rate(roll, time_s, window=25):
     st, sr = moving_sum(tc), moving_sum(rc)
     slope = (moving_sum(tc * rc) - st * sr / n) / (moving_sum(tc * tc) - st ** 2 / n)
     return slope / (2 * np.pi)
-
-
-def median_spin_rate(roll, time_s, window=25):
-    """Median of ``|spin_rate(roll, time_s, window)|`` (rev/s), one chunk of samples at a
-    time: a long flight's typical spin without the slope's temporaries for all of it.
-
-    Each chunk is extended by ``window`` samples on both sides, so every local line is the
-    one :func:`spin_rate` fits on the whole series (up to round-off).
-
-    Parameters
-    ----------
-    roll, time_s : array_like, shape (N,)
-        Roll (rad) and sample times (s), as for :func:`spin_rate`.
-    window : int
-        As for :func:`spin_rate`.
-
-    Returns
-    -------
-    float
-        rev/s.
-
-    Raises
-    ------
-    ValueError
-        As :func:`spin_rate`.
-    """
-    roll, t = np.asarray(roll, dtype=float), np.asarray(time_s, dtype=float)
-    if roll.ndim != 1 or roll.shape != t.shape or roll.size < 2:
-        raise ValueError(f"roll, time_s: expected two series of the same length >= 2, got "
-                         f"{roll.shape} and {t.shape}")
-    n, w = roll.size, int(window)
-    rates = np.empty(n)
-    for rows in row_chunks(n):
-        a, b = rows.start, min(rows.stop, n)
-        lo, hi = max(a - w, 0), min(b + w, n)
-        rates[a:b] = np.abs(spin_rate(roll[lo:hi], t[lo:hi], window)[a - lo:b - lo])
-    return float(np.median(rates))
 
 
 def compensate_field(m_body, spin_Hz, cutoff_Hz=0.0, eddy_time_constant_s=0.0):
@@ -323,7 +300,8 @@ def compensated_attitude(m_body, yaw, m_nav, time_s, pitch0, cutoff_Hz=0.0,
     Solves the record once (:func:`projmag.attitude.solve_attitude_series`), estimates the
     spin rate from that roll series (:func:`spin_rate`; the lag changes slowly with the
     spin, so the late roll gives the right rate), compensates the field
-    (:func:`compensate_field`) and solves again.
+    (:func:`compensate_field`) and solves again, a chunk of samples at a time
+    (:func:`compensated_attitude_parts`).
 
     Parameters
     ----------
@@ -370,12 +348,75 @@ def compensated_attitude(m_body, yaw, m_nav, time_s, pitch0, cutoff_Hz=0.0,
     >>> bool(np.abs(frames.wrap_pi(sol.roll - roll)).max() < 1e-6)
     True
     """
-    quiet = {k: v for k, v in solve_options.items() if k != "warn"}
-    first = attitude.solve_attitude_series(m_body, yaw, m_nav, pitch0=pitch0, **quiet)
-    spin = spin_rate(first.roll, time_s, window=window)
-    fixed = compensate_field(m_body, spin, cutoff_Hz, eddy_time_constant_s)
-    return attitude.solve_attitude_series(fixed, yaw, m_nav, pitch0=pitch0,
-                                          **solve_options), spin
+    m_body, yaw, m_nav = attitude.check_series_inputs(m_body, yaw, m_nav)
+    t = as_float_array("time_s", time_s)
+    if t.shape != yaw.shape:
+        raise ValueError(f"roll, time_s: expected two series of the same length >= 2, got "
+                         f"{yaw.shape} and {t.shape}")
+    options = {k: v for k, v in solve_options.items() if k != "warn"}
+    n = len(t)
+    sol, spin = attitude.AttitudeSolution.empty(n), np.empty(n)
+    counts = np.zeros(3, dtype=np.int64)
+    min_angle = options.get("min_axis_field_angle", attitude.DEFAULT_MIN_AXIS_FIELD_ANGLE)
+    for rows, part, fixed, part_spin in compensated_attitude_parts(
+            lambda rows: m_body[rows], yaw, m_nav, t, pitch0, cutoff_Hz,
+            eddy_time_constant_s, window, **options):
+        sol.put(rows, part)
+        spin[rows] = part_spin
+        finite = np.all(np.isfinite(fixed), axis=-1) & np.isfinite(yaw[rows])
+        counts += attitude.singular_counts(part, finite, min_angle)
+    if solve_options.get("warn"):
+        attitude.warn_singular(counts, n, min_angle)
+    return sol, spin
+
+
+def compensated_attitude_parts(field, yaw, m_nav, time_s, pitch0, cutoff_Hz=0.0,
+                               eddy_time_constant_s=0.0, window=25, **solve_options):
+    """:func:`compensated_attitude` a chunk of samples at a time, for a record too long to
+    hold its field and solutions whole: two passes over ``field(rows)``, the first for the
+    roll series the spin rate is estimated from, the second solving the compensated field
+    (both with the root rule's state carried over, :class:`projmag.attitude.SeriesSolver`).
+
+    Parameters
+    ----------
+    field : callable
+        ``field(rows)`` -> the calibrated body field (n, 3) nT of the samples ``rows`` (a
+        slice), in time order; called twice per chunk.
+    yaw : numpy.ndarray, shape (N,)
+        Yaw, rad.
+    m_nav : numpy.ndarray, shape (3,) or (N, 3)
+        Reference field, nT (checked, :func:`projmag.attitude.check_series_inputs`).
+    time_s : numpy.ndarray, shape (N,)
+        Sample times, s.
+    pitch0, cutoff_Hz, eddy_time_constant_s, window
+        As for :func:`compensated_attitude`.
+    **solve_options
+        ``predictor``, ``min_axis_field_angle``, ``field_noise_nT``
+        (:class:`projmag.attitude.SeriesSolver`).
+
+    Yields
+    ------
+    rows : slice
+        The chunk's samples.
+    solution : projmag.attitude.AttitudeSolution
+        Their solution on the compensated field.
+    fixed : numpy.ndarray, shape (n, 3)
+        Their compensated field, nT.
+    spin : numpy.ndarray, shape (n,)
+        The spin rate the compensation used, rev/s.
+    """
+    n = len(time_s)
+    nav = (lambda rows: m_nav[rows]) if np.ndim(m_nav) > 1 else (lambda rows: m_nav)
+    solver = attitude.SeriesSolver(pitch0, **solve_options)
+    roll = np.empty(n)
+    for rows in row_chunks(n):
+        roll[rows] = solver.next(field(rows), yaw[rows], nav(rows)).roll
+    spin = spin_rate(roll, time_s, window=window)
+    del roll
+    solver = attitude.SeriesSolver(pitch0, **solve_options)
+    for rows in row_chunks(n):
+        fixed = compensate_field(field(rows), spin[rows], cutoff_Hz, eddy_time_constant_s)
+        yield rows, solver.next(fixed, yaw[rows], nav(rows)), fixed, spin[rows]
 
 
 def identify_lags(spin_Hz, lag_rad):

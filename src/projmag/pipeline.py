@@ -773,45 +773,55 @@ def attitude_table(cal: Calibration, record: pd.DataFrame, ref: ReferenceField,
                 raise ValueError("pitch0: a flight without reference pitch needs the first "
                                  "pitch (the launch elevation), e.g. --pitch0 45")
             pitch0 = np.deg2rad(float(record["pitch_deg"].iloc[0]))
-    if series and lags is not None:  # the spin rate is estimated from the whole roll series
-        if "time_s" not in record:
-            raise ValueError("time_s: compensating the stated sensor and shell lags "
-                             "needs the sample times (a time column)")
-        yaw = np.deg2rad(record["yaw_deg"].to_numpy(dtype=float))
-        sol, m_body, spin = series_attitude(calibrated_field(cal, record), record, ref, lags,
-                                            pitch0, predictor=predictor,
-                                            min_axis_field_angle=min_axis_field_angle,
-                                            warn=True)
-        noise = noise / dynamics.amplitude_gain(spin, *lags)
-        return pd.DataFrame(_attitude_columns(record, sol, m_body, yaw, ref, noise, sigmas),
-                            copy=False)
-    # a chunk of rows at a time into columns allocated once (a series with the root rule's
-    # state carried over, attitude.SeriesSolver): the calibrated field, the solution, its
-    # uncertainty and the errors are one chunk long (checked by `make bench`); the record's
-    # warnings are given once, for all of it
-    solver = (attitude.SeriesSolver(pitch0, predictor, min_axis_field_angle) if series
-              else None)
+    if series and lags is not None and "time_s" not in record:
+        raise ValueError("time_s: compensating the stated sensor and shell lags "
+                         "needs the sample times (a time column)")
+    # a chunk of rows at a time into columns allocated once: the calibrated field, the
+    # solution, its uncertainty and the errors are one chunk long (checked by `make bench`);
+    # the record's warnings are given once, for all of it
     if cal.temperature is not None and "temperature_C" in record:
         cal.temperature.warn_outside_range(record["temperature_C"].to_numpy(dtype=float))
     columns, counts = None, np.zeros(3, dtype=np.int64)
-    for rows in row_chunks(max(len(record), 1)):
+    for rows, sol, m_body, yaw, gain in _solved_chunks(cal, record, ref, series, pitch0,
+                                                       predictor, min_axis_field_angle, lags):
         chunk = record.iloc[rows]
-        m_body = cal.apply(readings(chunk), temperatures(chunk), warn=False)
-        yaw = np.deg2rad(chunk["yaw_deg"].to_numpy(dtype=float))
-        if solver is None:
-            sol = attitude.solve_attitude(m_body, yaw, ref.enu,
-                                          min_axis_field_angle=min_axis_field_angle)
-        else:
-            sol = solver.next(m_body, yaw, ref.enu)
         finite = np.isfinite(m_body).all(axis=-1) & np.isfinite(yaw)
         counts += attitude.singular_counts(sol, finite, min_axis_field_angle)
-        part = _attitude_columns(chunk, sol, m_body, yaw, ref, noise, sigmas)
+        part = _attitude_columns(chunk, sol, m_body, yaw, ref, noise / gain, sigmas)
         if columns is None:
             columns = {name: np.empty(len(record), values.dtype) for name, values in part.items()}
         for name, values in part.items():
             columns[name][rows] = values
     attitude.warn_singular(counts, len(record), min_axis_field_angle)
     return pd.DataFrame(columns, copy=False)
+
+
+def _solved_chunks(cal, record, ref, series, pitch0, predictor, min_axis_field_angle, lags):
+    """attitude_table's solve, a chunk of rows at a time: (rows, solution, the field it
+    belongs to, yaw, the amplitude gain the noise is divided by), in record order.
+
+    Sample by sample (a turntable), as a series with the root rule's state carried over
+    (:class:`projmag.attitude.SeriesSolver`), or with ``lags`` in the two passes of
+    :func:`projmag.dynamics.compensated_attitude_parts`."""
+    def field(rows):
+        chunk = record.iloc[rows]
+        return cal.apply(readings(chunk), temperatures(chunk), warn=False)
+
+    yaw_deg = record["yaw_deg"].to_numpy(dtype=float)
+    options = {"min_axis_field_angle": min_axis_field_angle}
+    if series and lags is not None:
+        yaw_all = np.deg2rad(yaw_deg)
+        for rows, sol, fixed, spin in dynamics.compensated_attitude_parts(
+                field, yaw_all, ref.enu, record["time_s"].to_numpy(dtype=float), pitch0,
+                *lags, predictor=predictor, **options):
+            yield rows, sol, fixed, yaw_all[rows], dynamics.amplitude_gain(spin, *lags)
+        return
+    solver = attitude.SeriesSolver(pitch0, predictor, **options) if series else None
+    for rows in row_chunks(max(len(record), 1)):
+        m_body, yaw = field(rows), np.deg2rad(yaw_deg[rows])
+        sol = (attitude.solve_attitude(m_body, yaw, ref.enu, **options) if solver is None
+               else solver.next(m_body, yaw, ref.enu))
+        yield rows, sol, m_body, yaw, 1.0
 
 
 def _attitude_columns(record, sol, m_body, yaw, ref, noise, sigmas):
@@ -931,8 +941,8 @@ def experiment_attitude(exp, cal: Calibration, kind, pitch0=None, predictor="pre
         except ValueError as exc:
             raise io.InputError(f"{path}: {exc}") from None
     if kind == "flight" and lags is None and "time_s" in table and len(table) > 1:
-        f = dynamics.median_spin_rate(np.deg2rad(table["roll_deg"].to_numpy()),
-                                      table["time_s"].to_numpy(dtype=float))
+        f = float(np.median(np.abs(dynamics.spin_rate(
+            np.deg2rad(table["roll_deg"].to_numpy()), table["time_s"].to_numpy(dtype=float)))))
         if f > LAG_WARNING_SPIN_HZ:
             warnings.warn(
                 f"{path}: the flight spins at a median {f:.3g} rev/s but [sensor] bandwidth_Hz and "
