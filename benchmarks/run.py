@@ -503,9 +503,10 @@ def report_memory(csv_mb, seed):
     """Peak resident memory of ``projmag report`` on a turntable CSV of about ``csv_mb`` MB.
 
     A simulated experiment (the default chamber record, a turntable record scaled to the
-    size) is written to a temporary folder and ``projmag report --quiet`` (``cli.main``) runs
-    on it in a fresh interpreter, which records its own peak RSS (``VmHWM``). The RSS of an
-    interpreter that only imports what ``report`` imports is measured the same way.
+    size; ``align = true``, as ``projmag init`` recommends) is written to a temporary folder
+    and ``projmag report --quiet`` (``cli.main``) runs on it in a fresh interpreter, which
+    records its own peak RSS (``VmHWM``). The RSS of an interpreter that only imports what
+    ``report`` imports is measured the same way.
     """
     from projmag import experiment, io, simulate
 
@@ -528,6 +529,9 @@ def report_memory(csv_mb, seed):
         gc.collect()
         settings = experiment.simulated_settings(cfg, seed)
         settings["files"].update(flight="", truth="")
+        # as `projmag init` writes it for a record with reference angles: the alignment's
+        # sums over the whole record are part of what is measured
+        settings["calibration"]["align"] = True
         io.write_text(experiment.to_toml(settings), folder / "experiment.toml")
         write_s = time.perf_counter() - t
         csv_bytes = (folder / "turntable.csv").stat().st_size

@@ -315,3 +315,25 @@ def test_spin_alignment_is_stored_in_the_calibration_file(tmp_path):
         assert back.alignment.method == "spin"
         assert_allclose(back.alignment.rotation, c.alignment.rotation, rtol=0, atol=0)
         assert back.alignment.roll_offset_observable == c.alignment.roll_offset_observable
+
+
+def test_wahba_solution_and_sensitivity_are_scipys():
+    """Our Kabsch solution from the accumulated B is the one of Rotation.align_vectors, with
+    its sensitivity matrix, so the chunked sums changed nothing but round-off."""
+    from scipy.spatial.transform import Rotation
+
+    from projmag import alignment
+
+    rng = np.random.default_rng(7)
+    v = rng.normal(size=(500, 3)) * 4e4
+    true = Rotation.from_rotvec([0.02, -0.01, 0.03])
+    u = true.apply(v) + rng.normal(size=v.shape) * 50.0
+    w = rng.uniform(0.5, 2.0, size=500)
+    w[:20] = 0.0
+    ours = alignment.estimate_alignment(u, v, weights=w)
+    unit = lambda a: a / np.linalg.norm(a, axis=1)[:, None]  # noqa: E731
+    rot, _, sens = Rotation.align_vectors(unit(u)[20:], unit(v)[20:], weights=w[20:],
+                                          return_sensitivity=True)
+    np.testing.assert_allclose(ours.rotation, rot.as_matrix(), atol=1e-14)
+    np.testing.assert_allclose(ours.sensitivity, sens, rtol=1e-10)
+    assert ours.n_samples == 480

@@ -228,3 +228,17 @@ def test_lag_compensated_flight_in_chunks_is_the_same(monkeypatch, cal, exp):
     np.testing.assert_allclose(spin_1, spin, rtol=1e-8)
     np.testing.assert_allclose(sol_1.roll, sol.roll, rtol=0, atol=1e-9)
     np.testing.assert_array_equal(sol_1.valid, sol.valid)
+
+
+def test_alignment_in_chunks_is_the_same(monkeypatch, exp):
+    whole, parts = chunked(monkeypatch, lambda: pipeline.calibrate_experiment(
+        exp, align=True).alignment)
+    np.testing.assert_allclose(parts.rotation, whole.rotation, atol=1e-15)
+    # the angles come through arccos of cosines near 1: round-off of 1e-16 in a cosine is
+    # 1e-8 of a 0.01 deg angle
+    for name in ("residual_rms_nT", "residual_rms_deg", "angle_std_deg", "spread_deg"):
+        assert getattr(parts, name) == pytest.approx(getattr(whole, name), rel=1e-8), name
+    ref = pipeline.reference_body_field(exp.turntable, exp.reference)
+    monkeypatch.undo()
+    np.testing.assert_array_equal(ref, pipeline.reference_body_field(exp.turntable,
+                                                                     exp.reference))

@@ -39,6 +39,7 @@ from dataclasses import dataclass, fields
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from projmag._checks import in_row_chunks, row_chunks
 from projmag.errors import CalibrationError
 
 __all__ = [
@@ -224,17 +225,30 @@ def _vectors(name, value):
         raise ValueError(f"{name}: expected shape (N, 3) in nT, got {arr.shape}")
     if not np.all(np.isfinite(arr)):
         raise ValueError(f"{name}: expected finite vectors (nT), found NaN or inf")
-    norms = np.linalg.norm(arr, axis=1)
+    norms = in_row_chunks(lambda a: np.linalg.norm(a, axis=1), arr)
     if np.any(norms == 0):
         raise ValueError(f"{name}: row {int(np.argmin(norms))} is the zero vector")
     return arr, norms
 
 
-def _spread_deg(unit, weights):
-    """rms angle of the weighted unit vectors from their principal axis, degrees."""
-    scatter = np.einsum("n,ni,nj->ij", weights, unit, unit) / weights.sum()
+def _spread_deg(scatter):
+    """rms angle of weighted unit vectors from their principal axis, degrees, from their
+    weighted mean scatter matrix ``sum(w v v^T) / sum(w)``."""
     lam_max = float(np.linalg.eigvalsh(scatter)[-1])
     return float(np.rad2deg(np.arcsin(np.sqrt(np.clip(1.0 - lam_max, 0.0, 1.0)))))
+
+
+def _wahba(B, mean_weight):
+    """Wahba's problem from ``B = sum(w u v^T)``: the rotation R minimising
+    ``sum(w |u - R v|^2)`` (Kabsch: SVD of B, improper solution corrected) and the
+    sensitivity matrix of its rotation vector, ``mean_weight / zeta (kappa I + B B^T)``
+    (Markley 1988), as ``scipy.spatial.transform.Rotation.align_vectors`` computes both."""
+    u, s, vh = np.linalg.svd(B)
+    if np.linalg.det(u @ vh) < 0:
+        s[-1], u[:, -1] = -s[-1], -u[:, -1]
+    zeta = (s[0] + s[1]) * (s[1] + s[2]) * (s[2] + s[0])
+    kappa = s[0] * s[1] + s[1] * s[2] + s[2] * s[0]
+    return u @ vh, mean_weight / zeta * (kappa * np.eye(3) + B @ B.T)
 
 
 def estimate_alignment(calibrated, m_body_ref, weights=None,
@@ -294,9 +308,17 @@ def estimate_alignment(calibrated, m_body_ref, weights=None,
         raise ValueError(f"min_spread_deg: expected a number, got {min_spread_deg!r}") from None
     if not np.isfinite(min_spread) or min_spread < 0:
         raise ValueError(f"min_spread_deg: expected a finite angle >= 0, got {min_spread_deg!r}")
-    u = u_raw / u_norm[:, None]
-    v = v_raw / v_norm[:, None]
-    spread = _spread_deg(v, w)
+    # every quantity below is a sum over the samples, taken a chunk of rows at a time, so
+    # that a long record holds no unit-vector or residual copy of itself
+    def units(rows):
+        return u_raw[rows] / u_norm[rows, None], v_raw[rows] / v_norm[rows, None]
+
+    scatter, B = np.zeros((3, 3)), np.zeros((3, 3))
+    for rows in row_chunks(n):
+        u, v = units(rows)
+        scatter += np.einsum("n,ni,nj->ij", w[rows], v, v)
+        B += (w[rows, None] * u).T @ v
+    spread = _spread_deg(scatter / w.sum())
     if not spread > max(min_spread, 1e-6):
         raise CalibrationError(
             f"m_body_ref: the reference directions are collinear (rms spread {spread:.3g} deg "
@@ -304,20 +326,23 @@ def estimate_alignment(calibrated, m_body_ref, weights=None,
             "fix the rotation about itself; record more than one attitude (e.g. several "
             "headings or roll angles)"
         )
-    nonzero = w > 0
-    rot, _, sens = Rotation.align_vectors(u[nonzero], v[nonzero], weights=w[nonzero],
-                                          return_sensitivity=True)
-    R = rot.as_matrix()
-    wn = w / w.sum()
-    resid_nT = u_raw - v_raw @ R.T
-    residual_rms_nT = float(np.sqrt(wn @ np.sum(resid_nT**2, axis=1)))
-    cosang = np.clip(np.sum(u * (v @ R.T), axis=1), -1.0, 1.0)
-    residual_rms_deg = float(np.rad2deg(np.sqrt(wn @ np.arccos(cosang) ** 2)))
+    R, sens = _wahba(B, w.sum() / np.count_nonzero(w))
+    rot = Rotation.from_matrix(R)
+    squares = np.zeros(3)  # sum of w |u_raw - R v_raw|^2, w angle^2, w |u - R v|^2
+    for rows in row_chunks(n):
+        u, v = units(rows)
+        turned = v @ R.T
+        cosang = np.clip(np.sum(u * turned, axis=1), -1.0, 1.0)
+        squares += w[rows] @ np.stack([np.sum((u_raw[rows] - v_raw[rows] @ R.T) ** 2, axis=1),
+                                       np.arccos(cosang) ** 2,
+                                       np.sum((u - turned) ** 2, axis=1)], axis=1)
+    residual_rms_nT = float(np.sqrt(squares[0] / w.sum()))
+    residual_rms_deg = float(np.rad2deg(np.sqrt(squares[1] / w.sum())))
     # direction residual variance per component: the rotation fits 3 parameters out of the
     # 2 independent (tangential) components of each unit-vector pair
-    dof = max(2 * int(nonzero.sum()) - 3, 1)
-    sigma2 = float(np.sum(w[nonzero] * np.sum((u - v @ R.T)[nonzero] ** 2, axis=1))
-                   / (w[nonzero].mean() * dof))
+    nonzero = np.count_nonzero(w)
+    dof = max(2 * nonzero - 3, 1)
+    sigma2 = float(squares[2] / (w.sum() / nonzero * dof))
     covariance = sens * sigma2
     return AlignmentResult(
         rotation=R,
@@ -329,7 +354,7 @@ def estimate_alignment(calibrated, m_body_ref, weights=None,
         covariance=covariance,
         angle_std_deg=float(np.rad2deg(np.sqrt(np.trace(covariance)))),
         spread_deg=spread,
-        n_samples=int(nonzero.sum()),
+        n_samples=nonzero,
     )
 
 

@@ -178,7 +178,10 @@ def reference_body_field(df: pd.DataFrame, ref: ReferenceField) -> np.ndarray:
     numpy.ndarray, shape (N, 3)
         nT.
     """
-    return frames.nav_to_body(ref.enu, *reference_attitude(df))
+    out = np.empty((len(df), 3))
+    for rows in row_chunks(len(df)):  # the reference angles in radians one chunk long
+        out[rows] = frames.nav_to_body(ref.enu, *reference_attitude(df.iloc[rows]))
+    return out
 
 
 def calibrated_field(cal: Calibration, df: pd.DataFrame) -> np.ndarray:
@@ -273,10 +276,11 @@ def calibrate(chamber: pd.DataFrame | None, turntable: pd.DataFrame, ref: Refere
                      exc) from None
     rotation = None
     if align:
+        sphere = in_row_chunks(fit.apply, compensated)
+        del raw, compensated  # a long record: only its sphere-calibrated field from here on
         try:
             has_angles = all(c in turntable for c in io.ATTITUDE_COLUMNS)
-            m_ref = (frames.nav_to_body(ref.enu, *reference_attitude(turntable)) if has_angles
-                     else None)
+            m_ref = reference_body_field(turntable, ref) if has_angles else None
             if align == "spin":
                 if "heading" in turntable:
                     circles = turntable["heading"].to_numpy()
@@ -285,9 +289,9 @@ def calibrate(chamber: pd.DataFrame | None, turntable: pd.DataFrame, ref: Refere
                 else:
                     raise ValueError("align = \"spin\" needs the roll circles told apart: a "
                                      "heading or yaw_deg column in the rotation record")
-                rotation = estimate_spin_alignment(fit.apply(compensated), circles, m_ref)
+                rotation = estimate_spin_alignment(sphere, circles, m_ref)
             else:
-                rotation = estimate_alignment(fit.apply(compensated), m_ref)
+                rotation = estimate_alignment(sphere, m_ref)
         except ValueError as exc:
             raise failed(1, "alignment", exc) from None
     return Calibration(temperature=temp_model, ellipsoid=fit, alignment=rotation)
