@@ -355,7 +355,8 @@ def series_attitude(m_body, record: pd.DataFrame, ref: ReferenceField, lags=None
     """Attitude along a time series (a flight), the root followed from the launch elevation
     (``pitch0``, by default the record's first reference pitch), as Table 3 is measured along
     a flight; with ``lags``, the known sensor and shell lags removed first
-    (:mod:`projmag.dynamics`). :func:`attitude_table` solves a flight with it.
+    (:mod:`projmag.dynamics`). :func:`attitude_table` solves a flight the same way, a chunk
+    of rows at a time.
 
     Parameters
     ----------
@@ -717,13 +718,15 @@ def attitude_table(cal: Calibration, record: pd.DataFrame, ref: ReferenceField,
     Yaw is the record's ``yaw_deg`` (the "gyro"). ``series=False`` (a turntable) takes the
     root nearest level, as Table 3 does; ``series=True`` (a flight) follows the root from
     ``pitch0`` (rad; default the record's first reference pitch) with ``predictor``
-    (:func:`projmag.attitude.solve_attitude_series`). ``pitch_sigma_deg``,
+    (:func:`projmag.attitude.solve_attitude_series`, here :class:`projmag.attitude.SeriesSolver`
+    a chunk of rows at a time). ``pitch_sigma_deg``,
     ``roll_sigma_deg``: :func:`attitude_uncertainty` with the ellipsoid fit's residual rms as
     the noise and the stated accuracies of yaw and reference field, and of the mounting
     (``mounting_sigma_deg``; default 0 with an alignment, else
     :data:`projmag.experiment.DEFAULT_MOUNTING_SIGMA_DEG`). With ``lags`` a series is
-    solved by :func:`projmag.dynamics.compensated_attitude` (the spin rate from the roll
-    series, the field turned forward by the phase lag and rescaled, solved again); its sigma
+    solved as :func:`projmag.dynamics.compensated_attitude` solves it (the spin rate from the
+    roll series, the field turned forward by the phase lag and rescaled, solved again), in
+    chunks (:func:`projmag.dynamics.compensated_attitude_parts`); its sigma
     is propagated through the compensated field with the noise divided by the lags'
     amplitude gain. Where the record has
     reference pitch and roll, also the errors against them (wrapped, degrees). Warns
